@@ -138,6 +138,10 @@ def _proxy(args: argparse.Namespace) -> int:
         print(f"urhil proxy: {e}", file=sys.stderr)
         return 2
     proxy.start()
+    if args.capture:  # the arm side's traffic, as a tcpdump beside the arm would see it
+        proxy.capture.start()
+        proxy.capture.directory = args.capture
+        print(f"capture: on, written to {args.capture} on exit", flush=True)
     ports = " ".join(f"{ch}={ep.split(':')[1]}" for ch, ep in proxy.endpoints().items())
     print(f"proxy {args.listen} -> {args.upstream} ({ports})")
     if not args.no_rewrite:
@@ -152,6 +156,9 @@ def _proxy(args: argparse.Namespace) -> int:
         if control is not None:
             control.stop()
         proxy.stop()
+        if args.capture:
+            files = proxy.capture.dump(args.capture)
+            print("capture: " + " ".join(str(p) for p in files.values()), flush=True)
         print("stopped", flush=True)
     return 0
 
@@ -210,4 +217,6 @@ def register(subparsers) -> None:
     px.add_argument("--allow-remote", action="store_true", help="allow binding non-loopback addresses")
     px.add_argument("--fault", action="append", help="a fault spec as JSON, active from the start")
     px.add_argument("--seed", type=int, help="campaign seed")
+    px.add_argument("--capture", metavar="DIR", help="log the arm side's traffic; DIR/<name>.pcap "
+                                                     "on exit and on POST /capture/dump")
     px.set_defaults(func=_proxy)

@@ -32,6 +32,7 @@ import threading
 import time
 from typing import Any
 
+from emulator.capture.proxy_capture import ProxyCapture
 from emulator.config import STANDARD_PORTS
 from emulator.faults.manager import FaultManager
 from emulator.transport.pipe import CUT_RST
@@ -114,6 +115,10 @@ class _Relay:
         self.client, self.server = _Side(client), _Side(up)
         self.arm, self.pc = (self.client, self.server) if robot_is_client else (self.server, self.client)
         self.connected = False
+        self.robot_is_client = robot_is_client
+        self.tap = None  # capture of the arm side (emulator.capture.proxy_capture)
+        self.arm_bytes = [0, 0]  # bytes (to the arm, from the arm): a late tap's offsets
+        self.arm_eof = False
         self.pipe = proxy.faults.pipe(proxy.arm_name, channel, aligned_out=False)
         self.rewriter = (ScriptRewriter(proxy.reverse_host)
                          if proxy.rewrite and channel in SCRIPT_CHANNELS else None)
@@ -132,6 +137,14 @@ class _Relay:
         self.connected = True
         for side in (self.client, self.server):
             self.proxy.sel.register(side.sock, selectors.EVENT_READ, ("data", self, side))
+        self.attach_tap()
+
+    def attach_tap(self, offsets: bool = False) -> None:
+        cap = self.proxy.capture
+        if self.tap is None and self.connected and cap.enabled and cap.log is not None:
+            # A relay already under way shows up mid-stream, at its byte offsets.
+            self.tap = cap.tap(self.channel, self.arm.sock, not self.robot_is_client,
+                               tuple(self.arm_bytes) if offsets else None)
 
     def on_readable(self, side: _Side, now: int) -> None:
         try:
@@ -141,11 +154,18 @@ class _Relay:
         except OSError:
             data = b""
         if not data:
+            if side is self.arm:
+                self.arm_eof = True
+                if self.tap is not None:
+                    self.tap.fin(1)  # the arm closed its side
             self.close()
             return
         if side is self.pc:
             self._to_arm(data, now)
         else:
+            self.arm_bytes[1] += len(data)
+            if self.tap is not None:
+                self.tap.sent(data)  # the arm sent it (capture directions are the arm's)
             data = self.pipe.outbound(data)
             if data:
                 self.pc.out += data
@@ -188,6 +208,10 @@ class _Relay:
             except OSError:
                 self.close()
                 return
+            if side is self.arm and n:
+                self.arm_bytes[0] += n
+                if self.tap is not None:
+                    self.tap.received(bytes(side.out[:n]))
             del side.out[:n]
 
     @property
@@ -203,6 +227,8 @@ class _Relay:
             if not cut:
                 self._send(side)
             side.closed = True
+            if side is self.arm and self.tap is not None and not self.arm_eof:
+                self.tap.fin(0)  # we close toward the arm
             try:
                 self.proxy.sel.unregister(side.sock)
             except (KeyError, ValueError):
@@ -289,13 +315,15 @@ class FaultProxy:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.faults = FaultManager(host=_ProxyHost(self), seed=seed)
+        self.capture = ProxyCapture(self)
         for channel, port in self.ports.items():
             self._listen(channel, self.listen_host, port + port_offset)
 
     # -- the control endpoint's view (a duck-typed cell) --------------------------------
     def call(self, fn) -> concurrent.futures.Future:
         fut: concurrent.futures.Future = concurrent.futures.Future()
-        if self._thread is None or threading.current_thread() is self._thread:
+        t = self._thread
+        if t is None or not t.is_alive() or threading.current_thread() is t:  # nobody else runs it
             try:
                 fut.set_result(fn())
             except Exception as e:  # noqa: BLE001

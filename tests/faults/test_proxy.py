@@ -129,3 +129,49 @@ def test_rewriter_touches_only_socket_open():
     assert found == [("reverse_socket", "198.51.100.5", 50001)]
     text, found = rw.feed(b'ket_open("203.0.113.1",50003)\n', 0)
     assert text == b'  socket_open("127.0.0.9",50003)\n' and found == [("socket_0", "203.0.113.1", 50003)]
+
+
+def test_capture_shows_the_arm_side_of_a_faulty_link(setup, tmp_path):
+    """The proxy's pcap is what the arm saw: dashboard commands and replies, and of a program
+    socket whose PC->arm messages the proxy drops, only the messages that reached the arm."""
+    from emulator.capture.decode import decode_file
+
+    _, proxy = setup
+    proxy.capture.start()
+    with socket.create_connection((proxy.listen_host, 29999), timeout=2) as s:
+        f = s.makefile("rb")
+        f.readline()
+        for cmd in (b"robotmode\n", b"safetymode\n"):
+            s.sendall(cmd)
+            f.readline()
+    pc = socket.socket()
+    pc.bind(("127.0.0.1", 0))
+    pc.listen(1)
+    port = pc.getsockname()[1]
+    proxy.call(lambda: proxy.reverse("reverse_socket", "127.0.0.1", port)).result()
+    robot = socket.create_connection((proxy.listen_host, port), timeout=2)
+    conn, _ = pc.accept()
+    proxy.faults.add({"kind": "drop", "channel": "socket:reverse_socket", "direction": "to_arm",
+                      "model": "periodic", "every": 2, "burst": 1})
+    for i in range(6):
+        conn.sendall(struct.pack(">8i", i, 0, 0, 0, 0, 0, 0, 1))
+    robot.settimeout(2)
+    got = b""
+    while len(got) < 3 * 32:
+        got += robot.recv(4096)
+    for x in (robot, conn, pc):
+        x.close()
+    deadline = time.monotonic() + 5
+    while proxy.capture.stats()["arm"]["streams"] < 2 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    time.sleep(0.1)  # the closes reach the proxy's loop
+    files = proxy.capture.dump(tmp_path)
+    assert set(files) == {"arm"} and files["arm"].stat().st_size > 0
+    r = decode_file(files["arm"])
+    dash = [(m.type, m.summary.get("line")) for m in r.messages if m.channel == "dashboard"]
+    assert [t for t, _ in dash] == ["greeting", "command", "reply", "command", "reply"]
+    assert dash[2][1] == "Robotmode: RUNNING" and dash[4][1] == "Safetymode: NORMAL"
+    # Of the program socket: exactly the bytes the arm was given (every other message dropped).
+    streams = [c for c in r.connections if c["channel"].startswith("socket:") or c["server"].endswith(f":{port}")]
+    assert streams, r.connections
+    assert sum(c["bytes_up"] + c["bytes_down"] for c in streams) == len(got) == 96

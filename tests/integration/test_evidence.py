@@ -63,3 +63,41 @@ def test_a_failing_test_leaves_pcap_and_rrd(tmp_path):
     v = subprocess.run([str(cli), "rrd", "verify", str(directory / "cell.rrd")], env=rerun_env(tmp_path),
                        capture_output=True, text=True, timeout=120)
     assert v.returncode == 0, v.stderr
+
+
+FAILING_REAL = '''
+import time
+import rtde_receive
+
+def test_that_fails_on_purpose_on_real_arms(ur_cell, ur_faults):
+    ur_faults.add(kind="latency", arm="left", channel="rtde", direction="from_arm", delay=0.02)
+    r = rtde_receive.RTDEReceiveInterface(ur_cell.arms["left"].host)
+    time.sleep(0.3)
+    q = r.getActualQ()
+    r.disconnect()
+    assert q == "not a joint vector"
+'''
+
+
+def test_a_failing_test_on_real_arms_leaves_the_proxys_pcap(start_emulator, tmp_path):
+    """Real-arm code path (arms given by address): the evidence is the fault proxy's view of its
+    arm, a pcap of the arm side that urhil capture decode reads, and the proxy's fault log."""
+    emu = start_emulator("--model", "ur10e", "--boot", "running")
+    test_file = tmp_path / "test_fails_real.py"
+    test_file.write_text(FAILING_REAL)
+    evidence = tmp_path / "evidence"
+    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", str(test_file),
+                        "--ur-left", emu.endpoints["left"], "--ur-right", emu.endpoints["right"],
+                        "--ur-evidence", str(evidence)], capture_output=True, text=True, timeout=180,
+                       cwd=tmp_path)
+    assert r.returncode == 1, r.stdout + r.stderr
+    [directory] = list(evidence.iterdir())
+    names = {p.name for p in directory.iterdir()}
+    assert {"left.pcap", "faults-left.json"} <= names, names
+    assert [e["kind"] for e in json.loads((directory / "faults-left.json").read_text())
+            if e["event"] == "inject"] == ["latency"]
+    decoded = subprocess.run([sys.executable, "-m", "urhil.cli", "capture", "decode", "--json",
+                              str(directory / "left.pcap")], capture_output=True, text=True, timeout=120)
+    assert decoded.returncode == 0, decoded.stderr
+    types = [json.loads(line)["type"] for line in decoded.stdout.splitlines() if line.strip()]
+    assert any(t.startswith("O ") for t in types) and sum(t.startswith("U ") for t in types) > 10, types[:20]

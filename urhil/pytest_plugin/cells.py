@@ -47,9 +47,11 @@ class UrCell:
     allow_motion: bool = True
     speed_cap: float = 1.0
     auto_unlock: bool = False  # never on real arms (UR forbids automatic protective-stop reset)
+    no_evidence: bool = False  # --ur-no-evidence: no capture, no recording
     _leases: list[SubnetLease] = field(default_factory=list)
     _proxies: dict[str, tuple[subprocess.Popen, ControlClient]] = field(default_factory=dict)
     _faults: UrFaults | None = None
+    _tmpdirs: list[Path] = field(default_factory=list)
     workdir: Path | None = None  # emulated cells: where the recording is written while it runs
     evidence_dir: Path | None = None  # set when a test failed: close() completes it
 
@@ -77,8 +79,12 @@ class UrCell:
         lease = SubnetLease.acquire()
         self._leases.append(lease)
         listen = lease.host(2)
+        evidence: list[str] = []
+        if not self.no_evidence:  # the proxy logs the arm side's traffic; dumped on a failure
+            self._tmpdirs.append(Path(tempfile.mkdtemp(prefix=f"urhil-proxy-{arm}-")))
+            evidence = ["--capture", str(self._tmpdirs[-1])]
         proc = subprocess.Popen([sys.executable, "-m", "urhil.cli", "proxy", "--upstream", a.host,
-                                 "--listen", listen, "--name", arm, "--control-port", "0"],
+                                 "--listen", listen, "--name", arm, "--control-port", "0", *evidence],
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         url = None
         assert proc.stdout is not None
@@ -100,22 +106,27 @@ class UrCell:
     def collect_evidence(self, nodeid: str, base: str | None) -> Path | None:
         """Leave what explains a failure: a pcap per arm, the fault log and the emulator log now,
         the rerun recording when the emulator has stopped (``close``)."""
-        if self.emulator is None:
+        if self.emulator is None and not self._proxies:
             return None
         safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", nodeid)[-120:]
         root = Path(base) if base else Path(tempfile.gettempdir()) / "urhil-evidence"
         directory = root / safe
         directory.mkdir(parents=True, exist_ok=True)
-        control = self.emulator.control
-        try:
-            (directory / "faults.json").write_text(json.dumps(control.fault_log(), indent=2))
-        except (ControlError, OSError):
-            pass
-        try:
-            control._req("POST", "/capture/dump", {"dir": str(directory)})
-        except (ControlError, OSError):
-            pass
-        (directory / "emulator.log").write_text("".join(self.emulator.lines))
+        # Real arms: each fault proxy's view of its arm (<arm>.pcap, faults-<arm>.json).
+        sources = [(f"faults-{arm}.json", client) for arm, (_, client) in self._proxies.items()]
+        if self.emulator is not None:
+            sources.append(("faults.json", self.emulator.control))
+        for name, control in sources:
+            try:
+                (directory / name).write_text(json.dumps(control.fault_log(), indent=2))
+            except (ControlError, OSError):
+                pass
+            try:
+                control._req("POST", "/capture/dump", {"dir": str(directory)})
+            except (ControlError, OSError):
+                pass
+        if self.emulator is not None:
+            (directory / "emulator.log").write_text("".join(self.emulator.lines))
         self.evidence_dir = directory
         return directory
 
@@ -133,6 +144,8 @@ class UrCell:
             if self.evidence_dir is not None and rrd.exists():
                 shutil.copy(rrd, self.evidence_dir / "cell.rrd")
             shutil.rmtree(self.workdir, ignore_errors=True)
+        for d in self._tmpdirs:
+            shutil.rmtree(d, ignore_errors=True)
         for lease in self._leases:
             lease.release()
 
@@ -212,7 +225,7 @@ def open_cell(config: pytest.Config) -> UrCell:
     for name, a in real.items():
         arms[name] = UrArm(name, a["host"], a["model"], emulated=False)
     missing = [n for n in ARM_NAMES if n not in arms]
-    cell = UrCell(arms=arms)
+    cell = UrCell(arms=arms, no_evidence=bool(config.getoption("--ur-no-evidence")))
     if missing:
         lease = SubnetLease.acquire()
         cell._leases.append(lease)
@@ -222,7 +235,7 @@ def open_cell(config: pytest.Config) -> UrCell:
         cell.workdir = work
         path = work / "cell.yaml"
         path.write_text(yaml.safe_dump(spec))
-        evidence = ([] if config.getoption("--ur-no-evidence")
+        evidence = ([] if cell.no_evidence
                     else ["--capture", str(work), "--record", str(work / "cell.rrd")])
         cell.emulator = start("--config", str(path), *evidence)
         for n in missing:
