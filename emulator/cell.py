@@ -6,14 +6,19 @@ One cycle (the cell's base period is the shortest arm cycle: 2 ms with an e-Seri
     requests from other threads (control endpoint, tests) run
     network input: accept, read, decode -> arm requests (registers, programs, dashboard)
     each arm due this cycle: control (modes, program slot, motion -> servo reference)
+    kinematic scene objects take their pose at this cycle's start time
     physics steps the whole cell (both arms, one world: arm-arm and arm-table contact is real)
     collisions -> protective stops; each arm due: sense (state -> ArmStatus)
+    depth sensors cast this cycle's rows; a finished cloud goes to its clients
     outputs: RTDE at each client's rate, real-time every arm cycle, primary at 10 Hz
     the clock decides when the next cycle starts
 
 Controller time of an arm is ``(boot_ticks + arm_tick) * step``, an exact tick grid that starts
 above 40 s, as on a robot that booted a while ago (ur_client_library's boot check reads 2 s of
 data when the uptime is below 40 s).
+
+Cell time (objects' motions, sensors' timestamps) is the same grid at the base period:
+``BOOT_UPTIME_S + cycle * period``, so scene motion and clouds replay exactly on a virtual clock.
 """
 
 from __future__ import annotations
@@ -34,9 +39,12 @@ from emulator.arm.script_host import install_interpreter
 from emulator.clock import LockstepClock, RealTimeClock, VirtualClock
 from emulator.config import CellConfig
 from emulator.faults import FaultManager
+from emulator.physics import objects as objmod
 from emulator.physics.world import CellPhysics
+from emulator.sensors.depth import DepthSensor
 from emulator.transport.tcp import Reactor
 from models.cell import ArmMount, CellDescription
+from models.mjcf import SceneObject
 from models.params import get_params
 
 if TYPE_CHECKING:
@@ -53,7 +61,7 @@ class Cell:
         self.config = config
         mounts = tuple(ArmMount(s.arm.name, s.arm.model, s.base_xyz, s.base_rpy) for s in config.arms)
         self.description = CellDescription(arms=mounts)
-        self.physics = CellPhysics(self.description, timestep=PHYSICS_DT_NS / 1e9)
+        self.physics = CellPhysics(self.description, timestep=PHYSICS_DT_NS / 1e9, objects=config.objects)
         self.arms: dict[str, EmulatedArm] = {}
         self._every: dict[str, int] = {}
         self.base_ns = min(s.arm.step_ns for s in config.arms)
@@ -66,11 +74,19 @@ class Cell:
         self.substeps = self.base_ns // PHYSICS_DT_NS
         self.period = self.base_ns / 1e9
         self.cycle_index = 0
+        self._motions: dict[str, objmod.Motion] = {}  # kinematic objects on the move
+        for name, req in config.object_moves.items():
+            self._move_object(name, req)
+        self.sensors = {s.name: DepthSensor(s, self.period) for s in config.sensors}
+        self.sensor_services: dict[str, Any] = {}
+        self.sensor_cpu_ns: collections.deque = collections.deque(maxlen=10000)  # per cycle, all
         self.clock: RealTimeClock | VirtualClock | LockstepClock
         if config.clock == "virtual":
             self.clock = VirtualClock(self.period)
         elif config.clock == "lockstep":
             self.clock = LockstepClock(self.period, self._lockstep_ready, self._pump)
+            for a in self.arms.values():  # a program's connect completes in the frame it opens
+                a.script_host.sockets.connect_wait = 2.0
         else:
             self.clock = RealTimeClock(self.period)
         self.faults = FaultManager(self)
@@ -101,7 +117,16 @@ class Cell:
             self.services[arm.name] = build_services(arm)
             for channel, service in self.services[arm.name].items():
                 self.reactor.listen(s.endpoint.host, s.endpoint.port(channel), service, arm.name, channel)
+        from emulator.services.pointcloud import CELL, PointCloudService
+
+        for name, sensor in self.sensors.items():
+            svc = self.sensor_services[name] = PointCloudService(sensor)
+            self.reactor.listen(*self.sensor_endpoint(name), svc, CELL, svc.channel)
         self._servers_started = True
+
+    def sensor_endpoint(self, name: str) -> tuple[str, int]:
+        spec = self.sensors[name].spec
+        return spec.host or self.config.arms[0].endpoint.host, spec.port
 
     def endpoints(self) -> dict[str, dict[str, str]]:
         return {s.arm.name: {ch: f"{s.endpoint.host}:{s.endpoint.port(ch)}"
@@ -119,8 +144,12 @@ class Cell:
         for a in due:
             tick = k // self._every[a.name]
             a.control(tick, self.arm_time(a.name, tick))
+        if self._motions:
+            self._advance_objects(k)
         self.physics.step(self.substeps)
         self._collisions()
+        if self.sensors:
+            self._sense_depth(k)
         for a in due:
             tick = k // self._every[a.name] + 1  # the state at the end of this cycle
             now = self.arm_time(a.name, tick)
@@ -196,10 +225,16 @@ class Cell:
 
     def _loop(self) -> None:
         try:
+            # Lockstep: bytes due between two cycles go out once the clients answered the cycle
+            # (after its tick), so what a client sees at a cycle's end never depends on timing.
+            lockstep = isinstance(self.clock, LockstepClock)
             while not self._stop.is_set():
-                self.faults.between_cycles(self._stop)  # sub-cycle releases of held bytes
+                if not lockstep:
+                    self.faults.between_cycles(self._stop)  # sub-cycle releases of held bytes
                 if not self.clock.wait_for_cycle(self.cycle_index, self._stop):
                     break
+                if lockstep:
+                    self.faults.between_cycles(self._stop)
                 self.cycle()
         except Exception:
             log.exception("cell loop crashed")
@@ -241,6 +276,92 @@ class Cell:
                 "motion_done": a.motion_done,
             }
         return out
+
+    # -- scene objects and sensors ----------------------------------------------------------
+    # The public methods are thread-safe: they run on the cell's thread between cycles.
+    def cell_time_ns(self, cycle: int) -> int:
+        return int(round(BOOT_UPTIME_S * 1e9)) + cycle * self.base_ns
+
+    def _on_cell(self, fn: Callable[[], Any]) -> Any:
+        return self.call(fn).result(timeout=30)
+
+    def add_object(self, obj: SceneObject, move: dict | None = None) -> dict:
+        """Add an object (rebuilds the world: tens of ms) and start its move, if any."""
+        def run() -> dict:
+            if move is not None and not obj.kinematic:
+                raise ValueError(f"object {obj.name!r}: only a kinematic object takes a move")
+            if move is not None:  # validated before the rebuild
+                objmod.parse_move(move, obj.pos, objmod.rpy_to_quat(obj.rpy), 0.0)
+            self.physics.add_object(obj)
+            if move is not None:
+                self._move_object(obj.name, move)
+            return self._object_info(obj.name)
+        return self._on_cell(run)
+
+    def move_object(self, name: str, req: dict) -> dict:
+        """A move request (emulator.physics.objects) for a kinematic object; a free one only
+        takes a new pose (it is teleported, at rest)."""
+        return self._on_cell(lambda: (self._move_object(name, req), self._object_info(name))[1])
+
+    def remove_object(self, name: str) -> None:
+        def run() -> None:
+            self.physics.remove_object(name)
+            self._motions.pop(name, None)
+        self._on_cell(run)
+
+    def list_objects(self) -> list[dict]:
+        return self._on_cell(lambda: [self._object_info(o.name) for o in self.physics.objects])
+
+    def sensor_summary(self) -> list[dict]:
+        def run() -> list[dict]:
+            out = []
+            for name, sensor in self.sensors.items():
+                host, port = self.sensor_endpoint(name)
+                svc = self.sensor_services.get(name)
+                out.append({**sensor.summary(), "endpoint": f"{host}:{port}",
+                            "clients": len(svc.conns) if svc else 0,
+                            "dropped_frames": svc.dropped() if svc else 0})
+            return out
+        return self._on_cell(run)
+
+    def _move_object(self, name: str, req: dict) -> None:
+        obj = self.physics.object(name)
+        pos, quat = self.physics.object_pose(name)
+        motion = objmod.parse_move(req, tuple(pos), tuple(quat), self.cell_time_ns(self.cycle_index) / 1e9)
+        if not obj.kinematic and not (obj.mass is not None and isinstance(motion, objmod.Hold)):
+            raise ValueError(f"object {name!r} is {'free' if obj.mass else 'static'}: it takes "
+                             "no velocity or waypoints (add it with kinematic true)")
+        self._motions.pop(name, None)
+        if isinstance(motion, objmod.Hold):
+            self.physics.set_object_pose(name, motion.pos, motion.quat)
+        else:
+            self._motions[name] = motion
+
+    def _object_info(self, name: str) -> dict:
+        o = self.physics.object(name)
+        pos, quat = self.physics.object_pose(name)
+        m = self._motions.get(name)
+        return {"name": o.name, "shape": o.shape, "size": list(o.size),
+                "kind": "kinematic" if o.kinematic else "free" if o.mass is not None else "static",
+                "pos": [float(x) for x in pos], "quat": [float(x) for x in quat],
+                "moving": type(m).__name__.lower() if m is not None else None}
+
+    def _advance_objects(self, k: int) -> None:
+        t = self.cell_time_ns(k) / 1e9  # this cycle's start
+        for name, m in list(self._motions.items()):
+            pos, quat = m.pose(t)
+            self.physics.set_object_pose(name, pos, quat, sync=False)
+            if m.done(t):
+                del self._motions[name]
+
+    def _sense_depth(self, k: int) -> None:
+        t0 = time.thread_time_ns()
+        t_ns = self.cell_time_ns(k + 1)  # the state at the end of this cycle
+        for name, sensor in self.sensors.items():
+            cloud = sensor.on_cycle(self.physics, k, t_ns)
+            if cloud is not None and (svc := self.sensor_services.get(name)) is not None:
+                svc.publish(cloud)
+        self.sensor_cpu_ns.append(time.thread_time_ns() - t0)
 
     # -- fault hooks (emulator.faults) ---------------------------------------------------------
     def restart_arm(self, name: str, uptime_s: float = BOOT_UPTIME_S) -> None:

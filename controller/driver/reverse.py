@@ -11,6 +11,10 @@ blocking reads fail at once and it ends; a new program's connections replace the
 Keepalive: while the commanded mode is IDLE or TRAJECTORY, a thread sends NOOP (with
 ``idle_timeout_ms``) whenever nothing was sent for ``keepalive_period``. While streaming
 (SERVOJ / SPEEDJ) nothing is sent on the caller's behalf: a silent PC makes the robot stop.
+A lockstep controller keeps time itself: ``keepalive_thread=False`` and ``keepalive(now)``
+with its controller time, and ``settle()`` before each decision: it handles, in the caller's
+thread, every connect, byte and close the kernel holds, so whether the program is linked at a
+given cycle does not depend on when the IO thread was scheduled.
 """
 
 from __future__ import annotations
@@ -72,7 +76,7 @@ class ReverseServer:
     def __init__(self, ports: ReversePorts = ReversePorts(), bind_host: str = "127.0.0.1",
                  program: str | Callable[[], str] | None = None, keepalive_period: float = 0.1,
                  idle_timeout_ms: int = 1000, stream_timeout_ms: int = 100,
-                 on_link: Callable[[bool, int], None] | None = None) -> None:
+                 on_link: Callable[[bool, int], None] | None = None, keepalive_thread: bool = True) -> None:
         self.ports, self.bind_host = ports, bind_host
         self.program = program
         self.keepalive_period = keepalive_period
@@ -96,6 +100,9 @@ class ReverseServer:
         self._acks: set[int] = set()
         self._closing = False
         self._threads: list[threading.Thread] = []
+        self.keepalive_thread = keepalive_thread
+        self._io_lock = threading.Lock()  # the IO thread and settle() never handle events at once
+        self._keepalive_at = float("-inf")  # controller time of the last keepalive(now)
 
     # -- lifecycle --------------------------------------------------------------------------------------
 
@@ -113,7 +120,8 @@ class ReverseServer:
             ls.setblocking(False)
             self._listeners[ch] = ls
             self._sel.register(ls, selectors.EVENT_READ, ("listen", ch))
-        for target, name in ((self._io_loop, "io"), (self._keepalive_loop, "keepalive")):
+        loops = [(self._io_loop, "io")] + ([(self._keepalive_loop, "keepalive")] if self.keepalive_thread else [])
+        for target, name in loops:
             t = threading.Thread(target=target, name=f"reverse-{self.ports.command}-{name}", daemon=True)
             t.start()
             self._threads.append(t)
@@ -169,15 +177,39 @@ class ReverseServer:
     def _io_loop(self) -> None:
         while not self._closing:
             try:
-                ready = self._sel.select(0.05)
+                if not self._sel.select(0.05):
+                    continue
+                with self._io_lock:
+                    self._handle(self._sel.select(0))
             except (OSError, ValueError):
                 break
-            for key, _ in ready:
-                kind, ch = key.data
-                if kind == "listen":
-                    self._accept(ch, key.fileobj)  # type: ignore[arg-type]
-                else:
-                    self._read(key.fileobj)  # type: ignore[arg-type]
+
+    def _handle(self, ready) -> None:  # noqa: ANN001
+        for key, _ in ready:
+            kind, ch = key.data
+            if kind == "listen":
+                self._accept(ch, key.fileobj)  # type: ignore[arg-type]
+            else:
+                self._read(key.fileobj)  # type: ignore[arg-type]
+
+    def settle(self) -> None:
+        """Handle everything the kernel holds now (connects, data, closes), in this thread."""
+        with self._io_lock:
+            for _ in range(64):
+                try:
+                    ready = self._sel.select(0)
+                except (OSError, ValueError):
+                    return
+                if not ready:
+                    return
+                self._handle(ready)
+
+    def keepalive(self, now: float) -> None:
+        """Controller-time keepalive (lockstep): what the thread does, on the caller's clock."""
+        if (self.linked and self.mode in (Mode.IDLE, Mode.TRAJECTORY)
+                and now - self._keepalive_at >= self.keepalive_period):
+            self._keepalive_at = now
+            self._send_keepalive()
 
     def _accept(self, ch: str, ls: socket.socket) -> None:
         try:

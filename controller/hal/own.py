@@ -3,9 +3,17 @@
 The driver's RTDE receive thread calls ``_on_sample`` per package; it converts the package to an
 ``ArmState`` (one small allocation per package), publishes it by reference assignment (atomic
 in CPython: readers never see a half-written state) and tells the listener (the state pair).
-Lockstep: a second RTDE input recipe holds ``input_int_register_47``. While ``auto_ack`` is set
-the receive thread answers each package itself (the cell runs freely during setup and
-recovery); the control loop clears it and answers after writing that cycle's commands.
+Lockstep: a second RTDE input recipe holds ``input_int_register_47``. The backend answers
+*cycles*: a cycle of the cell ends with this arm's state, or with a tick (an RTDE text message,
+see emulator/services/rtde.py) when a fault held or dropped the state; a state older than the
+last cycle end (released late by a latency fault) is data, not a cycle end. ``cycles`` counts
+cycle ends, ``cycle_t`` is the controller time of the newest, ``cycle_state`` says whether it
+came with a state; ``ack()`` answers the newest once. While ``auto_ack`` is set the receive
+thread answers each cycle itself (the cell runs freely during setup, up to ``ack_until``) and
+keeps the robot program alive on controller time; afterwards only the controller answers
+(controller.lockstep). No thread works on the wall clock then: the reverse keepalive runs on
+controller time (``keepalive()``), the RTDE link is re-established by ``relink()``, not by a
+background thread.
 """
 
 from __future__ import annotations
@@ -13,12 +21,15 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 
 import numpy as np
 
 from controller.driver import ArmDriver, DashboardError, ReverseError, ReversePorts, Sample
+from controller.driver.rtde_codec import TextMessage
 from controller.hal.base import LOCKSTEP_FIELD, ArmState, Array, HalError, LinkStatus, StateCallback, rate_of
 
+TICK_SOURCE = "urhil-lockstep"  # the emulator's lockstep tick (emulator/services/rtde.py)
 OUTPUTS = ("timestamp", "actual_q", "actual_qd", "target_q", "robot_mode", "safety_mode", "runtime_state",
            "safety_status_bits", "speed_scaling")
 
@@ -34,6 +45,9 @@ class OwnBackend:
                                 timeout=timeout)
         if lockstep:
             self.driver.rtde.input_fields.append([LOCKSTEP_FIELD])
+            self.driver.rtde.on_text = self._on_text
+            self.driver.rtde.reconnect = False  # relink(), at a cycle the controller chooses
+            self.driver.reverse.keepalive_thread = False  # keepalive(), on controller time
         self.driver.rtde.on_connection = self._on_connection
         self.period = 0.002
         self.auto_ack = True
@@ -44,6 +58,10 @@ class OwnBackend:
         self._link_listener = None
         self._ack_lock = threading.Lock()
         self._acked = 0
+        self.cycles = 0  # lockstep: cycle ends seen (states and ticks)
+        self.cycle_t = float("-inf")  # controller time of the newest cycle end (this connection)
+        self.cycle_state = False  # the newest cycle end came with a state
+        self.cycle_listener: Callable[[str, float], None] | None = None  # (arm, controller time)
 
     # -- lifecycle ----------------------------------------------------------------------------------
 
@@ -83,6 +101,8 @@ class OwnBackend:
         self._link_listener = link
 
     def _on_connection(self, up: bool) -> None:
+        if up:
+            self.cycle_t = float("-inf")  # a new connection (a restarted arm's clock starts again)
         fn = self._link_listener
         if callable(fn):
             fn(self.name, up)
@@ -98,8 +118,76 @@ class OwnBackend:
         fn = self._listener
         if fn is not None:
             fn(st)
-        if self.lockstep and self.auto_ack and st.t_ctrl < self.ack_until - 1e-9:
+        if self.lockstep and st.t_ctrl > self.cycle_t:
+            self._cycle_end(st.t_ctrl, True)
+
+    def _on_text(self, ev: TextMessage) -> None:
+        if ev.source == TICK_SOURCE and ev.message.startswith("tick "):
+            try:
+                t = float(ev.message[5:])
+            except ValueError:
+                return
+            if t > self.cycle_t:
+                self._cycle_end(t, False)
+
+    def _cycle_end(self, t: float, with_state: bool) -> None:
+        self.cycle_t, self.cycle_state = t, with_state
+        self.cycles += 1
+        fn = self.cycle_listener
+        if fn is not None:
+            fn(self.name, t)
+        if self.auto_ack and t < self.ack_until - 1e-9:
+            self.keepalive(t)
             self.ack()
+
+    def keepalive(self, now: float) -> None:
+        """Lockstep: keep an idle robot program alive on controller time ``now``."""
+        try:
+            self.driver.reverse.keepalive(now)
+        except ReverseError:
+            pass
+
+    def settle(self) -> None:
+        """Lockstep: handle what the robot program's sockets hold now (see ReverseServer.settle)."""
+        self.driver.reverse.settle()
+
+    def relink(self) -> bool:
+        """Lockstep: try once, now, to re-open a lost RTDE connection; True if it is up."""
+        rtde = self.driver.rtde
+        if rtde.connected:
+            return True
+        try:
+            rtde.close()
+            rtde.connect()
+        except Exception:  # noqa: BLE001 - refused / not answering: try again next cycle
+            return False
+        return True
+
+    def begin_program(self) -> int:
+        """Lockstep: send the robot program (nothing waits); the link generation before it."""
+        d = self.driver
+        gen = d.reverse.generation
+        d.program_starts += 1
+        d._want_program = True  # noqa: SLF001 - the driver's own flag: a program is wanted
+        d.primary.send_script(d.program_text())
+        return gen
+
+    def end_program(self) -> None:
+        """Lockstep: ask the robot program to end (nothing waits)."""
+        self.driver._want_program = False  # noqa: SLF001
+        try:
+            if self.driver.reverse.linked:
+                self.driver.reverse.stop_program()
+        except ReverseError:
+            pass
+
+    def robot_mode_request(self, what: str) -> None:
+        """Lockstep: one dashboard request of the power-up ("power on" / "brake release")."""
+        dash = self.driver.dashboard
+        try:
+            (dash.power_on if what == "power on" else dash.brake_release)()
+        except DashboardError as e:
+            raise HalError(str(e)) from e
 
     def read(self) -> ArmState | None:
         return self._latest
@@ -113,16 +201,16 @@ class OwnBackend:
         return self.driver.reverse.linked
 
     def ack(self) -> None:
-        """Lockstep: answer the latest state (once)."""
+        """Lockstep: answer the newest cycle end (once)."""
         if not self.lockstep:
             return
         with self._ack_lock:
-            st = self._latest
-            if st is None or st.seq <= self._acked:
+            n = self.cycles
+            if n <= self._acked:
                 return
-            self._acked = st.seq
+            self._acked = n
             try:
-                self.driver.rtde.send_inputs(1, [st.seq % 2**31])
+                self.driver.rtde.send_inputs(1, [n % 2**31])
             except Exception:  # noqa: BLE001 - a lost link shows up as a stale / disconnected arm
                 pass
 

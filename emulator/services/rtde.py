@@ -9,7 +9,13 @@ from __future__ import annotations
 import logging
 
 from emulator.arm.rtde_inputs import apply_inputs
-from emulator.protocols.rtde import CloseConnection, InputClaims, InputsReceived, RTDEServerSession
+from emulator.protocols.rtde import (
+    CloseConnection,
+    InputClaims,
+    InputsReceived,
+    RTDEServerSession,
+    encode_text_message,
+)
 from emulator.protocols.rtde_fields import RTDEFieldCatalogue
 from emulator.transport.tcp import Connection
 
@@ -17,12 +23,24 @@ log = logging.getLogger(__name__)
 
 
 LOCKSTEP_FIELD = "input_int_register_47"
+TICK_SOURCE = "urhil-lockstep"  # source of the RTDE text message that ends a cycle without a state
+TICK_LEVEL = 3  # info
 
 
 class RTDEService:
     """Also the arm's half of lockstep: a connection whose input recipe carries
-    ``LOCKSTEP_FIELD`` is a lockstep client. After each output package it is sent, the cell
-    waits for one input package carrying that field before it starts the next cycle."""
+    ``LOCKSTEP_FIELD`` is a lockstep client. After each output package it is due, the cell
+    waits for one input package carrying that field before it starts the next cycle.
+
+    Lockstep under network faults: the cell's cycle is the client's clock, so the client must
+    learn that a cycle ended even when its state did not come (a drop, a latency or stall fault
+    holding it, a full buffer). Then the cycle ends with a *tick* instead: an RTDE text message
+    from ``TICK_SOURCE`` whose text is ``tick <controller time>``, sent past the fault pipe after
+    everything the pipe released this cycle. The client answers a tick like a state; a state
+    that comes later than its cycle (released by a latency fault) arrives before the tick of
+    the cycle it is released in and is data, not a cycle end (its time is older than the last
+    cycle end the client saw). Without faults no tick is ever sent.
+    """
 
     def __init__(self, arm) -> None:
         self.arm = arm
@@ -65,6 +83,9 @@ class RTDEService:
         for conn in self.conns:
             session: RTDEServerSession = conn.state  # type: ignore[assignment]
             if session.output_due(tick):
-                conn.send(session.encode_outputs(status), droppable=True)
-                if any(LOCKSTEP_FIELD in u.names for u in session.inputs):
+                sent = conn.send(session.encode_outputs(status), droppable=True)
+                if any(LOCKSTEP_FIELD in u.names for u in session.inputs) and not conn.closed:
+                    if not sent:
+                        conn.send_unpiped(encode_text_message(f"tick {status.time!r}", TICK_SOURCE, TICK_LEVEL,
+                                                              session.protocol))
                     self.waiting.add(conn)

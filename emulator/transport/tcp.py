@@ -79,23 +79,44 @@ class Connection:
         self.bytes_out = 0
         self.state: object = None  # the service's per-connection session
 
-    def send(self, data: bytes, droppable: bool = False) -> None:
+    def send(self, data: bytes, droppable: bool = False) -> bool:
+        """Queue ``data`` through the pipe; True if it went out now (not held, dropped or closed)."""
         if self.closed or not data:
-            return
+            return False
         data = self.pipe.outbound(data)
         if not data:
             if self.pipe.has_pending():  # held by a fault; segments due now go out now
                 self.flush()
-            return
+            return False
         if droppable and len(self.out) > HIGH_WATER:
             self.dropped_packages += 1
-            return
+            return False
         self.out += data
         if len(self.out) > HARD_LIMIT:
             log.warning("%s %s: client is not reading, closing", self.channel, self.peer)
             self.close()
+            return False
+        self.flush()
+        return True
+
+    def send_unpiped(self, data: bytes) -> None:
+        """Harness signalling that no fault may touch (the lockstep tick): after all queued bytes."""
+        if self.closed or not data:
             return
         self.flush()
+        self.out += data
+        while self.out and not self.closed:
+            try:
+                n = self.sock.send(self.out)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                self.close()
+                return
+            self.bytes_out += n
+            if self.tap is not None:
+                self.tap.sent(bytes(self.out[:n]))
+            del self.out[:n]
 
     def flush(self) -> None:
         if self.closed:

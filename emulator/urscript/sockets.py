@@ -14,6 +14,11 @@ Semantics [D = manual, V = relied on by the client scripts, U = chosen]:
 ``[count, v1..vn]`` of signed 32-bit big-endian ints, ``timeout=0`` waits forever [V], on timeout
 or a closed peer the count is 0 and the values 0 [U: the manual has used -1 too]; a partial
 message stays buffered [U]. ``socket_read_ascii_float`` parses ``(f1, f2, ...)``.
+
+Lockstep (``connect_wait`` > 0, set by a lockstep cell): a loopback connect is resolved within
+the frame that opens it, waiting up to ``connect_wait`` s of wall time (the cell is paused
+anyway), so the frame a program gets connected in never depends on how fast the host answered
+the handshake; a peer that does not answer in that time falls back to the per-frame wait.
 """
 
 from __future__ import annotations
@@ -78,6 +83,7 @@ class ScriptSockets:
         self.connect_allowed: Callable[[str], bool] = lambda name: True
         # Set by a traffic capture: the tap of a new socket (None when no capture runs).
         self.tap_for: Callable[[str, socket.socket], Any] | None = None
+        self.connect_wait = 0.0  # s of wall time a connect may take within its frame (lockstep)
 
     # -- plumbing -------------------------------------------------------------------------------
     def allowed(self, host: str) -> str | None:
@@ -230,7 +236,7 @@ class ScriptSockets:
         waited = 0
         try:
             while err != 0:
-                _, w, _ = select.select([], [sock], [], 0)
+                _, w, _ = select.select([], [sock], [], self.connect_wait if waited == 0 else 0)
                 if w:
                     err = sock.getsockopt(socket.SOL_SOCKET, socket.SO_ERROR)
                     if err != 0:

@@ -127,11 +127,12 @@ def _lockstep_run(start_emulator, model: str):  # noqa: ANN001, ANN202
         c.close()
 
 
-def test_lockstep_runs_repeat_bit_for_bit(start_emulator) -> None:
-    a, ca = _lockstep_run(start_emulator, "ur10e")
-    b, cb = _lockstep_run(start_emulator, "ur10e")
+@pytest.mark.parametrize("model", MODELS)
+def test_lockstep_runs_repeat_bit_for_bit(start_emulator, model) -> None:
+    a, ca = _lockstep_run(start_emulator, model)
+    b, cb = _lockstep_run(start_emulator, model)
     assert ca.shape == cb.shape and np.array_equal(ca, cb)
     for arm in a:
-        assert len(a[arm]) > 1000 and a[arm].shape == b[arm].shape
+        assert len(a[arm]) > (1000 if model == "ur10e" else 250) and a[arm].shape == b[arm].shape
         assert np.array_equal(a[arm], b[arm]), f"{arm}: physics differs"
     assert not np.array_equal(a["left"][0, 1:], a["left"][-1, 1:])  # it did move
