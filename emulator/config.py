@@ -11,6 +11,14 @@ Example cell file::
       - {name: left,  host: 127.0.0.2, base_xyz: [-0.5, 0, 0]}
       - {name: right, host: 127.0.0.3, base_xyz: [0.5, 0, 0], version: 5.11.1.108318}
 
+    objects:                # scene objects at start (emulator.physics.objects.object_from_dict)
+      - {name: crate, shape: box, size: [0.1, 0.1, 0.1], pos: [-0.8, 0.6, 0.1], kinematic: true,
+         move: {velocity: [0.1, 0, 0], duration: 16}}
+    sensors:                # depth sensors (emulator.sensors.depth.DepthSensorSpec); each
+      - {name: top, resolution: [160, 120], rate: 10, noise: 0.002, seed: 1, port: 30010}
+                            # streams docs/pointcloud.md on host:port (default: the first arm's
+                            # host, 30010 + its index)
+
 Arms default to 127.0.0.2, .3, ... on the standard ports. ``port_offset`` puts several arms on
 one address: arm i listens on standard port + i * port_offset.
 """
@@ -21,6 +29,8 @@ import ipaddress
 from dataclasses import dataclass, field
 
 from emulator.arm.arm import HOME_Q, ArmConfig
+from emulator.physics.objects import object_from_dict
+from emulator.sensors.depth import DEFAULT_PORT, DepthSensorSpec
 from emulator.version import CB3_DEFAULT, E_SERIES_DEFAULT, SoftwareVersion
 
 STANDARD_PORTS = {
@@ -64,6 +74,9 @@ class CellConfig:
     control_host: str = "127.0.0.1"
     control_port: int | None = 8474  # None: no control endpoint
     trace_seconds: float = 120.0
+    objects: list = field(default_factory=list)  # SceneObject at start
+    object_moves: dict = field(default_factory=dict)  # object name -> its initial move request
+    sensors: list[DepthSensorSpec] = field(default_factory=list)
 
     def summary(self) -> str:
         return ", ".join(f"{a.arm.name}@{a.endpoint.host}" for a in self.arms)
@@ -164,7 +177,8 @@ def load(path: str, **flags) -> CellConfig:
         raise ConfigError(f"{path}: not valid YAML: {e}") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: the top level must be a mapping")
-    unknown = set(data) - {"model", "clock", "boot", "arms", "host", "port_offset", "control"}
+    unknown = set(data) - {"model", "clock", "boot", "arms", "host", "port_offset", "control", "objects",
+                           "sensors"}
     if unknown:
         raise ConfigError(f"{path}: unknown keys {sorted(unknown)}")
     arms = data.get("arms", 2)
@@ -188,8 +202,50 @@ def load(path: str, **flags) -> CellConfig:
     cfg = build(**kw)
     if "host" in control:
         cfg.control_host = _loopback(str(control["host"]), "control")
+    add_objects(cfg, data.get("objects") or [], path)
+    add_sensors(cfg, data.get("sensors") or [], path)
     return cfg
 
 
-__all__ = ["ArmEndpoint", "ArmSpec", "CellConfig", "ConfigError", "STANDARD_PORTS", "build", "load",
-           "field"]
+def add_objects(cfg: CellConfig, entries: list, where: str = "objects") -> None:
+    if not isinstance(entries, list):
+        raise ConfigError(f"{where}: objects must be a list of mappings")
+    for i, e in enumerate(entries):
+        try:
+            obj, move = object_from_dict(e)
+        except (ValueError, TypeError) as err:
+            raise ConfigError(f"{where}: object {i}: {err}") from None
+        if any(o.name == obj.name for o in cfg.objects):
+            raise ConfigError(f"{where}: object name {obj.name!r} is used twice")
+        cfg.objects.append(obj)
+        if move is not None:
+            cfg.object_moves[obj.name] = move
+
+
+def add_sensors(cfg: CellConfig, entries: list, where: str = "sensors") -> None:
+    """Depth sensors; a sensor without a port gets 30010 + its index."""
+    if not isinstance(entries, list):
+        raise ConfigError(f"{where}: sensors must be a list of mappings")
+    for e in entries:
+        i = len(cfg.sensors)
+        try:
+            d = dict(e) if isinstance(e, dict) else e
+            if isinstance(d, dict):
+                d.setdefault("name", "depth" if i == 0 else f"depth{i}")
+                d.setdefault("port", DEFAULT_PORT + i)
+            spec = DepthSensorSpec.from_dict(d)
+        except (ValueError, TypeError) as err:
+            raise ConfigError(f"{where}: sensor {i}: {err}") from None
+        host = spec.host or cfg.arms[0].endpoint.host
+        _loopback(host, f"sensor {spec.name}")
+        taken = {(s.endpoint.host, s.endpoint.port(ch)) for s in cfg.arms for ch in STANDARD_PORTS}
+        taken |= {(x.host or cfg.arms[0].endpoint.host, x.port) for x in cfg.sensors}
+        if (host, spec.port) in taken:
+            raise ConfigError(f"{where}: sensor {spec.name}: {host}:{spec.port} is taken")
+        if any(x.name == spec.name for x in cfg.sensors):
+            raise ConfigError(f"{where}: sensor name {spec.name!r} is used twice")
+        cfg.sensors.append(spec)
+
+
+__all__ = ["ArmEndpoint", "ArmSpec", "CellConfig", "ConfigError", "STANDARD_PORTS", "add_objects",
+           "add_sensors", "build", "load", "field"]

@@ -15,6 +15,12 @@ unless ``allow_remote`` is given explicitly.
     POST /capture/start      {"limit_bytes": n}                     log every connection's traffic
     POST /capture/stop
     POST /capture/dump       {"dir": path, "timebase": "wall"}      write <dir>/<arm>.pcap
+    GET  /objects                         scene objects: kind, pose, whether moving
+    POST /objects            {"name", "shape", "size", "pos", "rpy", "kinematic", "mass", "move"}
+    POST /objects/<name>/move  {"pos", "rpy"} | {"velocity", "angular", "duration"}
+                             | {"waypoints": [{"t", "pos", "rpy"}], "loop"}   (emulator.physics.objects)
+    DELETE /objects/<name>
+    GET  /sensors                         depth sensors: spec, endpoint, clouds, cost, clients
 """
 
 from __future__ import annotations
@@ -158,6 +164,10 @@ class ControlServer:
                 raise ApiError(400, str(e)) from None
         if parts and parts[0] == "capture":
             return self._capture(method, parts[1:], body)
+        if parts and parts[0] == "objects":
+            return self._objects(method, parts[1:], body)
+        if method == "GET" and parts == ["sensors"]:
+            return {"sensors": self.cell.sensor_summary()}
         if method == "POST" and parts == ["clock", "grant"]:
             clock = self.cell.clock
             if not isinstance(clock, VirtualClock):
@@ -165,6 +175,28 @@ class ControlServer:
             clock.grant(int(body.get("cycles", 1)))
             return {"ok": True}
         raise ApiError(404, f"no such endpoint: {method} {url.path}")
+
+    def _objects(self, method: str, parts: list[str], body: dict) -> Any:
+        from emulator.physics.objects import object_from_dict
+
+        try:
+            if method == "GET" and not parts:
+                return {"objects": self.cell.list_objects()}
+            if method == "POST" and not parts:
+                obj, move = object_from_dict(body)
+                if obj.name in {o.name for o in self.cell.physics.objects}:
+                    raise ApiError(409, f"an object named {obj.name!r} exists already")
+                return {"object": self.cell.add_object(obj, move)}
+            if method == "POST" and len(parts) == 2 and parts[1] == "move":
+                return {"object": self.cell.move_object(parts[0], body)}
+            if method == "DELETE" and len(parts) == 1:
+                self.cell.remove_object(parts[0])
+                return {"ok": True}
+        except KeyError as e:
+            raise ApiError(404, str(e.args[0]) if e.args else "no such object") from None
+        except (ValueError, TypeError) as e:
+            raise ApiError(400, str(e)) from None
+        raise ApiError(404, f"no such endpoint: {method} /objects/{'/'.join(parts)}")
 
     def _capture(self, method: str, parts: list[str], body: dict) -> Any:
         cap = self.cell.capture

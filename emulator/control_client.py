@@ -82,3 +82,24 @@ class ControlClient:
     def fault_connections(self) -> list[dict]:
         """Live connections (pipes) of the cell: arm, channel and a number that grows per connection."""
         return self._req("GET", "/faults/connections")["connections"]
+
+    # -- scene objects and sensors (see emulator.physics.objects) ------------------------------
+    def add_object(self, name: str, shape: str, size, pos, **kw: Any) -> dict:
+        """Add a scene object, e.g. ``add_object("crate", "box", [0.1] * 3, [0, 0.5, 0.1],
+        kinematic=True, move={"velocity": [0.1, 0, 0]})``."""
+        body = {"name": name, "shape": shape, "size": list(size), "pos": list(pos), **kw}
+        return self._req("POST", "/objects", body)["object"]
+
+    def move_object(self, name: str, **move: Any) -> dict:
+        """``pos=[...]`` (and ``rpy``), ``velocity=[...]`` (``angular``, ``duration``) or
+        ``waypoints=[{"t": s, "pos": [...]}, ...]`` (``loop``)."""
+        return self._req("POST", f"/objects/{name}/move", move)["object"]
+
+    def remove_object(self, name: str) -> None:
+        self._req("DELETE", f"/objects/{name}")
+
+    def objects(self) -> list[dict]:
+        return self._req("GET", "/objects")["objects"]
+
+    def sensors(self) -> list[dict]:
+        return self._req("GET", "/sensors")["sensors"]

@@ -13,6 +13,14 @@ Actuator order per arm: 6 position actuators, then 6 velocity actuators.
 
 MuJoCo does not filter parent-child contacts when the parent is welded to the world, so the
 base and plate contacts with the shoulder/upper arm are excluded explicitly.
+
+Geom groups (they filter ray casts, not contacts): the arms' geoms are in ARM_GEOM_GROUP, the
+plate, table and scene objects in ENV_GEOM_GROUP, so a depth sensor can leave the arms out as a
+self-filtering real setup would.
+
+Scene objects are static (children of body `scene`), free (a freejoint, when they have a mass)
+or kinematic (a top-level mocap body: the emulator sets its pose every cycle without a rebuild,
+and it still collides with the arms, which it pushes but which cannot push it).
 """
 
 from __future__ import annotations
@@ -54,11 +62,14 @@ PLATE_MARGIN = 0.3  # plate extends this far beyond the outermost bases
 TABLE_Y = (0.45, 1.25)
 TABLE_THICKNESS = 0.05
 TABLE_X_MARGIN = 0.6
+ENV_GEOM_GROUP = 0
+ARM_GEOM_GROUP = 1
 
 
 @dataclass(frozen=True)
 class SceneObject:
-    """A simple object. Static (attached to body `scene`) if mass is None, else free.
+    """A simple object: static (attached to body `scene`) if mass is None, else free; kinematic
+    (a mocap body, moved by the emulator) if ``kinematic``, which takes no mass.
 
     size follows MuJoCo: box half-extents (3), sphere (radius,), cylinder (radius, half-length).
     """
@@ -71,6 +82,7 @@ class SceneObject:
     mass: float | None = None
     rgba: tuple[float, float, float, float] = (0.8, 0.5, 0.2, 1.0)
     friction: float = 1.0
+    kinematic: bool = False
 
     def __post_init__(self) -> None:
         n = {"box": 3, "sphere": 1, "cylinder": 2}.get(self.shape)
@@ -80,6 +92,10 @@ class SceneObject:
             raise ValueError(f"{self.shape} needs {n} positive size values, got {self.size}")
         if self.mass is not None and self.mass <= 0:
             raise ValueError("mass must be positive (or None for a static object)")
+        if self.kinematic and self.mass is not None:
+            raise ValueError("a kinematic object has no mass: the emulator moves it")
+        if not self.name or not self.name.replace("_", "").replace("-", "").isalnum():
+            raise ValueError(f"object name must be letters, digits, '_' or '-', got {self.name!r}")
 
 
 def _f(x: float) -> str:
@@ -159,7 +175,8 @@ def _arm_xml(params: RobotParams, p: str, xyz: Sequence[float], rpy: Sequence[fl
     bi = params.base_inertia
     out.append(f'<inertial pos="0 0 0" mass="{_f(params.base_mass)}" diaginertia="{_v((bi[0], bi[3], bi[5]))}"/>')
     h = 0.4 * params.dh_d[0]
-    out.append(f'<geom name="{p}base_geom" type="cylinder" size="0.09 {_f(h)}" pos="0 0 {_f(h)}" rgba="0.3 0.3 0.35 1"/>')
+    out.append(f'<geom name="{p}base_geom" type="cylinder" size="0.09 {_f(h)}" pos="0 0 {_f(h)}" '
+               f'group="{ARM_GEOM_GROUP}" rgba="0.3 0.3 0.35 1"/>')
     caps = _capsules(params)
     for j in range(6):
         link, inert, o = params.link_names[j], params.links[j], params.joint_origins[j]
@@ -178,7 +195,7 @@ def _arm_xml(params: RobotParams, p: str, xyz: Sequence[float], rpy: Sequence[fl
             if _CAPSULE_LINK[k] == j:
                 out.append(
                     f'<geom name="{p}{link}_c{k}" type="capsule" fromto="{_v(fromto)}" size="{_f(radius)}" '
-                    'rgba="0.6 0.65 0.7 1"/>'
+                    f'group="{ARM_GEOM_GROUP}" rgba="0.6 0.65 0.7 1"/>'
                 )
     # wrist_3_link is open: its frame sites.
     q_flange = rpy_to_quat(FLANGE_ORIGIN.rpy)
@@ -202,7 +219,8 @@ def _object_xml(o: SceneObject) -> str:
         + "/>"
     )
     joint = f'<freejoint name="{o.name}_free"/>' if o.mass is not None else ""
-    return f'<body name="{o.name}" pos="{_v(o.pos)}" quat="{_v(rpy_to_quat(o.rpy))}">{joint}{geom}</body>'
+    mocap = ' mocap="true"' if o.kinematic else ""
+    return f'<body name="{o.name}"{mocap} pos="{_v(o.pos)}" quat="{_v(rpy_to_quat(o.rpy))}">{joint}{geom}</body>'
 
 
 def _gains(g: float | Sequence[float]) -> tuple[float, ...]:
@@ -219,7 +237,8 @@ def cell_mjcf(
     kp: float | Sequence[float] = DEFAULT_KP,
     kv: float | Sequence[float] = DEFAULT_KV,
 ) -> str:
-    """The MJCF of the cell. Static objects go into body `scene`; free ones are top level."""
+    """The MJCF of the cell. Static objects go into body `scene`; free and kinematic ones are
+    top level."""
     names = {a.name for a in cell.arms} | {PLATE_BODY, TABLE_BODY, SCENE_BODY}
     for o in objects:
         if o.name in names or any(o.name.startswith(a.prefix) for a in cell.arms):
@@ -254,9 +273,9 @@ def cell_mjcf(
             actuators.append(f'<position name="{arm.prefix}{jn}_pos" joint="{arm.prefix}{jn}" kp="{_f(kps[j])}"/>')
         for j, jn in enumerate(params.joint_names):
             actuators.append(f'<velocity name="{arm.prefix}{jn}_vel" joint="{arm.prefix}{jn}" kv="{_f(kvs[j])}"/>')
-    static = [o for o in objects if o.mass is None]
+    static = [o for o in objects if o.mass is None and not o.kinematic]
     out.append(f'<body name="{SCENE_BODY}">' + "".join(_object_xml(o) for o in static) + "</body>")
-    out += [_object_xml(o) for o in objects if o.mass is not None]
+    out += [_object_xml(o) for o in objects if o.mass is not None or o.kinematic]
     out.append("</worldbody>")
     out.append("<contact>" + "".join(contact) + "</contact>")
     out.append("<actuator>" + "".join(actuators) + "</actuator>")

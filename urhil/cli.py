@@ -47,6 +47,8 @@ def _emulate(args: argparse.Namespace) -> int:
                                arm_overrides=[{"host": h} for h in hosts] or None)
         if args.control_port is not None:
             cfg.control_port = None if args.control_port < 0 else args.control_port
+        if args.depth_sensor:
+            cfgmod.add_sensors(cfg, [_depth_flags(args)], "--depth-sensor")
         cell = Cell(cfg)
         cell.start_servers()
         capture_done = capture_cli.on_emulate(cell, args)  # --capture DIR
@@ -66,6 +68,11 @@ def _emulate(args: argparse.Namespace) -> int:
         ports = " ".join(f"{ch}={ep.split(':')[1]}" for ch, ep in eps.items())
         host = next(iter(eps.values())).split(":")[0]
         print(f"arm {name}: {arm.params.display_name} {arm.config.version} at {host} ({ports})")
+    for name, sensor in cell.sensors.items():
+        host, port = cell.sensor_endpoint(name)
+        sp = sensor.spec
+        print(f"sensor {name}: depth {sp.width}x{sp.height} at {sensor.rate:g} Hz, {sp.shutter} "
+              f"shutter, point clouds at {host}:{port}")
     if control is not None:
         print(f"control: {control.url}")
     recorder = CellRecorder(cell, path=args.record, spawn=args.viz) if args.record or args.viz else None
@@ -105,6 +112,23 @@ def _emulate(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
+def _depth_flags(args: argparse.Namespace) -> dict:
+    from emulator.config import ConfigError
+
+    d: dict = {"shutter": args.depth_shutter, "rate": args.depth_rate, "noise": args.depth_noise,
+               "seed": args.depth_seed}
+    try:
+        w, h = (int(x) for x in args.depth_resolution.lower().split("x"))
+    except ValueError:
+        raise ConfigError(f"--depth-resolution takes WxH, got {args.depth_resolution!r}") from None
+    d["width"], d["height"] = w, h
+    if args.depth_port is not None:
+        d["port"] = args.depth_port
+    if args.depth_hide_arms:
+        d["see_arms"] = False
+    return d
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="urhil", description=__doc__)
     parser.add_argument("-v", "--verbose", action="store_true")
@@ -127,6 +151,18 @@ def main(argv: list[str] | None = None) -> int:
     em.add_argument("--record", metavar="FILE.rrd", help="record the cell to a rerun file (viz extra)")
     em.add_argument("--viz", action="store_true", help="live view in a local rerun viewer (viz extra)")
     capture_cli.add_emulate_options(em)
+    depth = em.add_argument_group("depth sensor (point clouds, docs/pointcloud.md)")
+    depth.add_argument("--depth-sensor", action="store_true",
+                       help="a depth sensor above the front of the cell looking at the workspace; "
+                            "clouds on the first arm's address, port 30010")
+    depth.add_argument("--depth-resolution", default="160x120", metavar="WxH")
+    depth.add_argument("--depth-rate", type=float, default=10.0, metavar="HZ",
+                       help="rounded to a whole number of cell cycles")
+    depth.add_argument("--depth-port", type=int)
+    depth.add_argument("--depth-noise", type=float, default=0.0, metavar="M", help="axial noise std")
+    depth.add_argument("--depth-seed", type=int, default=0)
+    depth.add_argument("--depth-shutter", choices=["rolling", "global"], default="rolling")
+    depth.add_argument("--depth-hide-arms", action="store_true", help="rays do not see the arms")
     em.set_defaults(func=_emulate)
 
     from controller.cli import register as register_controller_commands  # urhil control, status, demo

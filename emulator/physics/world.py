@@ -15,8 +15,9 @@ state with the old references would report a phantom kp * dt * qd lag torque):
 actuator_torque() is the clamped servo torque of the last physics step, qdd() the mean
 acceleration over the last step() call.
 
-Scene objects are given at construction; add_object() rebuilds the model and carries the
-state (joint positions, velocities, servo references, time) over by name.
+Scene objects are given at construction; add_object() and remove_object() rebuild the model
+and carry the state (joint positions, velocities, servo references, mocap poses, time) over by
+name. Kinematic objects (mocap bodies) and free ones move without a rebuild: set_object_pose().
 """
 
 from __future__ import annotations
@@ -152,8 +153,9 @@ class CellPhysics:
         if self._stale:
             self._sync()
 
-    def add_object(self, obj: SceneObject) -> None:
-        """Rebuild with one more object; joint state, servo references and time carry over."""
+    def _rebuild(self, objects: tuple[SceneObject, ...]) -> None:
+        """Rebuild with these objects; joint state, servo references, kinematic object poses
+        and time carry over by name."""
         m_old, d_old = self.model, self.data
         saved = {}
         for j in range(m_old.njnt):
@@ -161,19 +163,88 @@ class CellPhysics:
             nq, nv = {0: (7, 6), 1: (4, 3)}.get(int(m_old.jnt_type[j]), (1, 1))
             saved[m_old.joint(j).name] = (d_old.qpos[qa : qa + nq].copy(), d_old.qvel[da : da + nv].copy())
         ctrl = {m_old.actuator(a).name: float(d_old.ctrl[a]) for a in range(m_old.nu)}
+        mocap = {m_old.body(b).name: (d_old.mocap_pos[k].copy(), d_old.mocap_quat[k].copy())
+                 for b in range(m_old.nbody) if (k := int(m_old.body_mocapid[b])) >= 0}
         t = float(d_old.time)
-        self.objects = (*self.objects, obj)
+        self.objects = objects
         self._build()
         m, d = self.model, self.data
         for name, (qp, qv) in saved.items():
-            j = m.joint(name).id
+            j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
+            if j < 0:  # a removed object's freejoint
+                continue
             qa, da = int(m.jnt_qposadr[j]), int(m.jnt_dofadr[j])
             d.qpos[qa : qa + len(qp)] = qp
             d.qvel[da : da + len(qv)] = qv
         for name, c in ctrl.items():
             d.ctrl[m.actuator(name).id] = c
+        for name, (p, q) in mocap.items():
+            b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, name)
+            if b >= 0 and (k := int(m.body_mocapid[b])) >= 0:
+                d.mocap_pos[k], d.mocap_quat[k] = p, q
         d.time = t
         self._sync(reset=slice(None))
+
+    # --- scene objects -----------------------------------------------------------------------
+    # Adding or removing one rebuilds the model (~tens of ms); moving a kinematic (mocap) or
+    # free one only writes its pose.
+
+    def add_object(self, obj: SceneObject) -> None:
+        """Rebuild with one more object; joint state, servo references and time carry over."""
+        if any(o.name == obj.name for o in self.objects):
+            raise ValueError(f"an object named {obj.name!r} exists already")
+        self._rebuild((*self.objects, obj))
+
+    def remove_object(self, name: str) -> None:
+        self.object(name)
+        self._rebuild(tuple(o for o in self.objects if o.name != name))
+
+    def object(self, name: str) -> SceneObject:
+        for o in self.objects:
+            if o.name == name:
+                return o
+        raise KeyError(f"no object {name!r}; objects: {sorted(o.name for o in self.objects)}")
+
+    def object_pose(self, name: str) -> tuple[Array, Array]:
+        """Current world position and quaternion (w, x, y, z) of an object."""
+        self.object(name)
+        self._fresh()
+        b = self.model.body(name).id
+        return self.data.xpos[b].copy(), self.data.xquat[b].copy()
+
+    def set_object_pose(self, name: str, pos: Sequence[float], quat: Sequence[float],
+                        sync: bool = True) -> None:
+        """Place a kinematic object (mocap pose) or teleport a free one (at rest). ``sync``
+        recomputes poses and contacts now; the cycle's own updates skip that, since the physics
+        step that follows does it."""
+        o = self.object(name)
+        m, d = self.model, self.data
+        b = m.body(name).id
+        reset = None
+        if o.kinematic:
+            k = int(m.body_mocapid[b])
+            d.mocap_pos[k], d.mocap_quat[k] = pos, quat
+        elif o.mass is not None:
+            j = m.joint(f"{name}_free")
+            qa, da = int(j.qposadr[0]), int(j.dofadr[0])
+            d.qpos[qa : qa + 3], d.qpos[qa + 3 : qa + 7] = pos, quat
+            d.qvel[da : da + 6] = 0.0
+            reset = slice(da, da + 6)
+        else:
+            raise ValueError(f"object {name!r} is static; add it with kinematic true to move it")
+        if sync:
+            self._sync(reset=reset)
+
+    def cast_rays(self, origin: Array, dirs: Array, geomgroup: NDArray[np.uint8] | None, cutoff: float,
+                  dist: Array, geomid: NDArray[np.int32]) -> None:
+        """Unit rays ``dirs`` (n, 3) from ``origin`` against the current state (one C call):
+        ``dist`` gets each ray's range (-1: nothing within ``cutoff``), ``geomid`` the geom hit.
+        Only geoms of the groups set in ``geomgroup`` (None: all) are seen."""
+        self._fresh()
+        n = len(dirs)
+        if n:
+            mujoco.mj_multiRay(self.model, self.data, origin, dirs.reshape(-1), geomgroup, 1, -1,
+                               geomid, dist, None, n, cutoff)
 
     # --- control and stepping ----------------------------------------------------------------
 

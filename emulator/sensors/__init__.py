@@ -1,0 +1,1 @@
+"""Emulated sensors of the cell (they belong to the cell, not to an arm)."""
