@@ -1,0 +1,130 @@
+"""Collision geometry of the arms for the obstacle monitor: capsules per link, placed by Pinocchio.
+
+The capsules are the ones the physics collides with (models.mjcf link capsules: segment
+end points in the URDF link frames and radii, derived from the DH lengths of models.params), so
+the controller's idea of the arm matches the emulated one. Each arm adds its static base
+cylinder (as a capsule of the same radius, which covers the cylinder: a little conservative).
+An optional held object is one more capsule between the two TCPs.
+
+Placement: one Pinocchio forward-kinematics pass per configuration (CellKinematics' model and
+data, so a geometry belongs to one thread, like the CellKinematics it is given), then each
+capsule's two end points in world. Everything downstream (self-filter, coal distance, brute
+force in the tests) works from those segments: (K, 2, 3) end points and (K,) radii.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import NDArray
+
+from controller.kinematics import CellKinematics
+from models.mjcf import _CAPSULE_LINK, _capsules  # the physics' capsule figures (one source of truth)
+from models.params import get_params
+
+Array = NDArray[np.float64]
+
+BASE_RADIUS = 0.09  # models.mjcf base_geom radius
+BASE_HEIGHT_SHARE = 0.8  # base_geom spans 0 .. 0.8 d1 above the base_link (mjcf: 2 x 0.4 d1)
+
+
+@dataclass(frozen=True)
+class Capsule:
+    """A capsule in a Pinocchio frame: the segment p0-p1 (frame coordinates) swept by radius."""
+
+    label: str  # "<arm>_<link>_c<k>", "<arm>_base", "held"
+    arm: int  # index of its arm in the cell (-1: the held object)
+    frame: int  # Pinocchio frame id of the link
+    p0: Array
+    p1: Array
+    radius: float
+
+
+@dataclass(frozen=True)
+class HeldObject:
+    """What the arms carry, as a capsule from the left TCP to the right TCP (shortened at both
+    ends by `inset`, so it does not count the grippers twice)."""
+
+    radius: float
+    inset: float = 0.0
+
+
+class ArmGeometry:
+    """Every capsule of the cell's arms; place(q_all) -> world segments (K, 2, 3), radii (K,)."""
+
+    def __init__(self, kin: CellKinematics, held: HeldObject | None = None,
+                 tcps: Sequence[object] = (None, None)) -> None:
+        self.kin = kin
+        self.held = held
+        self.tcps = tuple(tcps)
+        caps: list[Capsule] = []
+        model = kin.model
+        for a in kin.arms:
+            p = get_params(a.params.name)
+            prefix = kin.cell.arms[a.index].prefix
+            inertia = model.getFrameId(prefix + "base_link_inertia")
+            h = BASE_HEIGHT_SHARE * p.dh_d[0]
+            caps.append(Capsule(f"{a.name}_base", a.index, inertia, np.zeros(3), np.array([0.0, 0.0, h]),
+                                BASE_RADIUS))
+            for k, ((x0, y0, z0, x1, y1, z1), r) in enumerate(_capsules(p)):
+                link = p.link_names[_CAPSULE_LINK[k]]
+                caps.append(Capsule(f"{a.name}_{link}_c{k}", a.index, model.getFrameId(prefix + link),
+                                    np.array([x0, y0, z0]), np.array([x1, y1, z1]), r))
+        self.arm_capsules: tuple[Capsule, ...] = tuple(caps)
+        self.labels: tuple[str, ...] = tuple(c.label for c in caps) + (("held",) if held else ())
+        self.radii: Array = np.array([c.radius for c in caps] + ([held.radius] if held else []))
+        self.owner: Array = np.array([c.arm for c in caps] + ([-1] if held else []), dtype=int)
+        self._frames = sorted({c.frame for c in caps})
+        self._local = np.stack([np.stack([c.p0, c.p1]) for c in caps])  # (K, 2, 3)
+        self._cap_frame = [c.frame for c in caps]
+        self._q = pin.neutral(model)
+        self._idx = [(a.pin_idx_q, a.q_slice) for a in kin.arms]
+
+    def __len__(self) -> int:
+        return len(self.labels)
+
+    def place(self, q_all: Sequence[float] | Array) -> Array:
+        """(K, 2, 3): both end points of every capsule in world at q_all (12 joints)."""
+        kin = self.kin
+        qa = np.asarray(q_all, dtype=float)
+        for idx, sl in self._idx:
+            self._q[idx] = qa[sl]
+        pin.forwardKinematics(kin.model, kin.data, self._q)
+        frames = {}
+        for f in self._frames:
+            m = pin.updateFramePlacement(kin.model, kin.data, f)
+            frames[f] = (m.rotation.copy(), m.translation.copy())
+        out = np.empty((len(self), 2, 3))
+        for i, f in enumerate(self._cap_frame):
+            r, t = frames[f]
+            out[i] = self._local[i] @ r.T + t
+        if self.held is not None:
+            tl, tr = kin.fk_all(q_all, self.tcps)
+            a, b = tl[:3, 3], tr[:3, 3]
+            d = b - a
+            n = float(np.linalg.norm(d))
+            ins = min(self.held.inset, 0.49 * n) / n if n > 0 else 0.0
+            out[-1] = (a + d * ins, b - d * ins)
+        return out
+
+
+def point_segment_distance2(points: Array, seg: Array) -> Array:
+    """(N, K): squared distance of each point (N, 3) to each segment (K, 2, 3) (numpy, exact)."""
+    p = np.asarray(points, dtype=np.float64)
+    a = seg[:, 0]
+    ab = seg[:, 1] - a
+    ll = np.einsum("kd,kd->k", ab, ab)
+    pa = p @ ab.T - np.einsum("kd,kd->k", a, ab)[None]  # (p - a) . ab
+    t = np.clip(pa / np.where(ll > 0, ll, 1.0)[None], 0.0, 1.0)
+    # |p - a - t ab|^2 = |p|^2 - 2 p.a + |a|^2 - 2 t (p - a).ab + t^2 |ab|^2
+    pp = np.einsum("nd,nd->n", p, p)[:, None]
+    d2 = pp - 2.0 * (p @ a.T) + np.einsum("kd,kd->k", a, a)[None] - 2.0 * t * pa + t * t * ll[None]
+    return np.maximum(d2, 0.0)
+
+
+def point_segment_distance(points: Array, seg: Array) -> Array:
+    """(N, K): distance of each point (N, 3) to each segment (K, 2, 3)."""
+    return np.sqrt(point_segment_distance2(points, seg))
