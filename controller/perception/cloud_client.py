@@ -143,7 +143,9 @@ class CloudClient:
                         return
                     try:
                         clouds = decoder.feed(data)
-                    except CloudFormatError:
+                    except CloudFormatError as e:
+                        for c in e.clouds:
+                            self._publish(c)
                         with self._cond:
                             self.format_errors += 1
                         return

@@ -2,8 +2,9 @@
 document alone: the controller never imports the emulator.
 
 Sans-IO: ``CloudDecoder.feed(bytes)`` takes the stream in any segmentation and returns the
-clouds it completed. A broken stream raises ``CloudFormatError``; the decoder is then dead
-(the stream has no resync marker) and the caller should drop the connection.
+clouds it completed. A broken stream raises ``CloudFormatError`` (its ``clouds`` holds those
+completed before the break in the same call); the decoder is then dead (the stream has no
+resync marker) and the caller should drop the connection.
 
 Theory of operation: two states. HEADER waits for the 104 known header bytes, checks them and
 learns the frame length (header_size + 12 N); BODY waits for the rest, checks the CRC and emits
@@ -33,7 +34,9 @@ MAX_HEADER = 65535
 
 
 class CloudFormatError(ValueError):
-    pass
+    def __init__(self, message: str) -> None:
+        super().__init__(message)
+        self.clouds: list[Cloud] = []  # completed in the same feed() before the break
 
 
 @dataclass(frozen=True)
@@ -78,9 +81,10 @@ class CloudDecoder:
                 if len(self._buf) < self._frame_len:
                     break
                 out.append(self._body())
-        except CloudFormatError:
+        except CloudFormatError as e:
             self.state = self.FAILED
             self._buf.clear()
+            e.clouds = out
             raise
         return out
 

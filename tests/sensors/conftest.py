@@ -53,8 +53,9 @@ def cloud_cell(lease):
     readers: list[CloudReader] = []
 
     def make(model: str = "ur10", sensors=({},), objects=()) -> tuple[Cell, CloudReader | None]:
+        n = 2 + 2 * len(cells)  # each cell its own addresses in the leased /24
         cfg = config.build(model=model, clock="virtual", boot="running", control_port=None,
-                           arm_overrides=[{"host": lease.host(2)}, {"host": lease.host(3)}])
+                           arm_overrides=[{"host": lease.host(n)}, {"host": lease.host(n + 1)}])
         config.add_objects(cfg, list(objects))
         config.add_sensors(cfg, [dict(s) for s in sensors])
         c = Cell(cfg)
