@@ -172,6 +172,7 @@ class DepthSensor:
         self._groups = groups
         self._rng = np.random.default_rng(spec.seed)
         self._t_start = 0
+        self._parts: list[NDArray[np.float32]] = []  # points of the cloud in progress, per slice
         self._cost_ns = 0  # thread CPU of the cloud in progress
         self.seq = 0  # sequence number of the next cloud
         self.cloud_cpu_ns: collections.deque[int] = collections.deque(maxlen=1000)
@@ -191,12 +192,10 @@ class DepthSensor:
         phase = cycle % self.every
         if phase == 0:
             self._t_start = t_ns
+            self._parts = []
         r0, r1 = self._rows(phase)
         if r1 > r0:
-            w = self.spec.width
-            a, b = r0 * w, r1 * w
-            physics.cast_rays(self.origin, self.dirs[a:b], self._groups, self.spec.range_max,
-                              self._dist[a:b], self._geom[a:b])
+            self._measure(physics, r0 * self.spec.width, r1 * self.spec.width)
         cloud = None
         if phase == self.every - 1:
             cloud = self._finish(t_ns)
@@ -206,17 +205,26 @@ class DepthSensor:
             self._cost_ns = 0
         return cloud
 
+    def _measure(self, physics, a: int, b: int) -> None:
+        """Rays a..b: cast, noise, range gate, points (each slice now, so the cycle that
+        publishes does not pay for the whole cloud)."""
+        s = self.spec
+        dist, dirs = self._dist[a:b], self.dirs[a:b]
+        physics.cast_rays(self.origin, dirs, self._groups, s.range_max, dist, self._geom[a:b])
+        r = dist
+        if s.noise > 0:  # every ray draws, in row order: the same numbers for either shutter
+            r = dist + self._rng.standard_normal(b - a) * s.noise
+        keep = (dist >= 0) & (r >= s.range_min) & (r <= s.range_max)
+        self._parts.append((self.origin + dirs[keep] * r[keep, None]).astype(np.float32))
+
     def _finish(self, t_ns: int) -> Cloud:
         s = self.spec
-        r = self._dist
-        if s.noise > 0:
-            r = r + self._rng.standard_normal(self.n) * s.noise  # every ray draws: stable per seed
-        keep = (self._dist >= 0) & (r >= s.range_min) & (r <= s.range_max)
-        pts = (self.origin + self.dirs[keep] * r[keep, None]).astype(np.float32)
+        parts = self._parts
+        pts = parts[0] if len(parts) == 1 else np.concatenate(parts) if parts else np.zeros((0, 3), np.float32)
+        self._parts = []
         cloud = Cloud(s.name, self.seq, self._t_start if s.shutter == "rolling" else t_ns, t_ns,
                       s.pos, self.quat, s.width, s.height, s.shutter == "rolling", pts)
         self.seq += 1
-        self._dist.fill(-1.0)
         self.last = cloud
         return cloud
 

@@ -133,9 +133,9 @@ def test_the_rate_is_honoured_in_controller_time(cloud_cell, model, every, shutt
 
 
 def test_rolling_and_global_shutters_agree_on_a_still_scene(cloud_cell):
-    cell, reader = cloud_cell("ur10", sensors=[{"rate": 10, "see_arms": False}],
+    cell, reader = cloud_cell("ur10", sensors=[{"rate": 10, "see_arms": False, "noise": 0.01, "seed": 2}],
                               objects=[{"name": "crate", "shape": "box", "size": list(H), "pos": list(C)}])
-    g = DepthSensor(DepthSensorSpec(shutter="global", rate=10, see_arms=False), cell.period)
+    g = DepthSensor(DepthSensorSpec(shutter="global", rate=10, see_arms=False, noise=0.01, seed=2), cell.period)
     reader.step(12)
     ref = None
     for k in range(12):
