@@ -17,7 +17,7 @@ Example cell file::
     sensors:                # depth sensors (emulator.sensors.depth.DepthSensorSpec); each
       - {name: top, resolution: [160, 120], rate: 10, noise: 0.002, seed: 1, port: 30010}
                             # streams docs/pointcloud.md on host:port (default: the first arm's
-                            # host, 30010 + its index)
+                            # host; 30010, then 30014, 30015, ...)
 
 Arms default to 127.0.0.2, .3, ... on the standard ports. ``port_offset`` puts several arms on
 one address: arm i listens on standard port + i * port_offset.
@@ -25,6 +25,7 @@ one address: arm i listens on standard port + i * port_offset.
 
 from __future__ import annotations
 
+import dataclasses
 import ipaddress
 from dataclasses import dataclass, field
 
@@ -223,7 +224,8 @@ def add_objects(cfg: CellConfig, entries: list, where: str = "objects") -> None:
 
 
 def add_sensors(cfg: CellConfig, entries: list, where: str = "sensors") -> None:
-    """Depth sensors; a sensor without a port gets 30010 + its index."""
+    """Depth sensors. One without a port gets the first free of 30010, 30014, 30015, ... on its
+    host (30011-30013 are UR ports)."""
     if not isinstance(entries, list):
         raise ConfigError(f"{where}: sensors must be a list of mappings")
     for e in entries:
@@ -232,7 +234,6 @@ def add_sensors(cfg: CellConfig, entries: list, where: str = "sensors") -> None:
             d = dict(e) if isinstance(e, dict) else e
             if isinstance(d, dict):
                 d.setdefault("name", "depth" if i == 0 else f"depth{i}")
-                d.setdefault("port", DEFAULT_PORT + i)
             spec = DepthSensorSpec.from_dict(d)
         except (ValueError, TypeError) as err:
             raise ConfigError(f"{where}: sensor {i}: {err}") from None
@@ -240,7 +241,10 @@ def add_sensors(cfg: CellConfig, entries: list, where: str = "sensors") -> None:
         _loopback(host, f"sensor {spec.name}")
         taken = {(s.endpoint.host, s.endpoint.port(ch)) for s in cfg.arms for ch in STANDARD_PORTS}
         taken |= {(x.host or cfg.arms[0].endpoint.host, x.port) for x in cfg.sensors}
-        if (host, spec.port) in taken:
+        if "port" not in d:
+            port = next(p for p in (DEFAULT_PORT, *range(30014, 65536)) if (host, p) not in taken)
+            spec = dataclasses.replace(spec, port=port)
+        elif (host, spec.port) in taken:
             raise ConfigError(f"{where}: sensor {spec.name}: {host}:{spec.port} is taken")
         if any(x.name == spec.name for x in cfg.sensors):
             raise ConfigError(f"{where}: sensor name {spec.name!r} is used twice")

@@ -37,7 +37,7 @@ from models.mjcf import ARM_GEOM_GROUP, ENV_GEOM_GROUP, rpy_to_quat
 
 Vec3 = tuple[float, float, float]
 
-DEFAULT_PORT = 30010  # next to the UR ports, used by none of them
+DEFAULT_PORT = 30010  # next to the UR ports, used by none of them (30011-30013 are)
 # Above and in front of the dual cell (table side, +y), tilted down: the 75 x 55 deg frustum
 # holds the whole region of interest x in [-0.8, 0.8], y in [-0.6, 0.6], z in [0, 1.2] m.
 DEFAULT_POS: Vec3 = (0.0, 1.6, 2.0)

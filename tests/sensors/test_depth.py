@@ -141,3 +141,22 @@ def test_rolling_and_global_shutters_agree_on_a_still_scene(cloud_cell):
     for k in range(12):
         ref = g.on_cycle(cell.physics, k, 0) or ref
     assert ref is not None and np.array_equal(reader.clouds[0].points, ref.points)
+
+
+def test_a_client_that_does_not_read_loses_whole_frames_and_never_stalls_the_cell(cloud_cell):
+    cell, reader = cloud_cell("ur10", sensors=[{"rate": 125, "shutter": "global"}])  # a cloud a cycle
+    fast = type(reader)(cell, "depth")  # a second client that reads every cycle
+    cell.reactor.poll()
+    for _ in range(80):
+        cell.cycle()
+        fast.read()
+    svc = cell.sensor_services["depth"]
+    assert svc.dropped() > 20  # the silent client's frames, counted
+    assert [c.seq for c in fast.clouds] == list(range(80))  # the other client lost none
+    reader.read()  # now it reads: whole frames only (the decoder checks every CRC), with a gap
+    for _ in range(10):
+        cell.cycle()
+        reader.read()
+    seqs = [c.seq for c in reader.clouds]
+    assert seqs[0] == 0 and seqs[-1] == 89 and len(seqs) < 60 and seqs == sorted(set(seqs))
+    fast.close()
