@@ -283,7 +283,7 @@ class Cell:
         return int(round(BOOT_UPTIME_S * 1e9)) + cycle * self.base_ns
 
     def _on_cell(self, fn: Callable[[], Any]) -> Any:
-        return self.call(fn).result(timeout=30)
+        return self.call(fn).result(timeout=10)
 
     def add_object(self, obj: SceneObject, move: dict | None = None) -> dict:
         """Add an object (rebuilds the world: tens of ms) and start its move, if any."""

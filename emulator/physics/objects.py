@@ -44,6 +44,13 @@ def _vec(v, what: str, n: int = 3) -> tuple[float, ...]:
     return out
 
 
+def _flag(d: dict, key: str) -> bool:
+    v = d.get(key, False)
+    if not isinstance(v, bool):
+        raise ValueError(f"{key} is true or false, got {v!r}")
+    return v
+
+
 def _qmul(a: Sequence[float], b: Sequence[float]) -> Quat:
     aw, ax, ay, az = a
     bw, bx, by, bz = b
@@ -152,7 +159,9 @@ def parse_move(req: dict, pos: Vec3, quat: Quat, t0: float) -> Motion:
     wps = req["waypoints"]
     if not isinstance(wps, list) or not wps or len(wps) > MAX_WAYPOINTS:
         raise ValueError(f"waypoints: a list of 1 to {MAX_WAYPOINTS} mappings with t and pos")
-    times, ps, qs = [], [], []
+    times: list[float] = []
+    ps: list[tuple[float, ...]] = []
+    qs: list[Quat] = []
     q_prev = quat
     for i, w in enumerate(wps):
         if not isinstance(w, dict) or "t" not in w or "pos" not in w or set(w) - {"t", "pos", "rpy"}:
@@ -168,7 +177,7 @@ def parse_move(req: dict, pos: Vec3, quat: Quat, t0: float) -> Motion:
         times.insert(0, 0.0)
         ps.insert(0, pos)
         qs.insert(0, quat)
-    return Waypoints(t0, tuple(times), tuple(ps), tuple(qs), bool(req.get("loop", False)))  # type: ignore[arg-type]
+    return Waypoints(t0, tuple(times), tuple(ps), tuple(qs), _flag(req, "loop"))  # type: ignore[arg-type]
 
 
 OBJECT_KEYS = {"name", "shape", "size", "pos", "rpy", "mass", "rgba", "friction", "kinematic", "move"}
@@ -189,7 +198,7 @@ def object_from_dict(d: dict) -> tuple[SceneObject, dict | None]:
     if not isinstance(size, list | tuple) or not all(isinstance(x, int | float) for x in size):
         raise ValueError(f"size takes a list of numbers, got {size!r}")
     kw: dict = {"name": str(d["name"]), "shape": str(d["shape"]), "size": tuple(float(x) for x in size),
-                "pos": _vec(d["pos"], "pos"), "kinematic": bool(d.get("kinematic", False))}
+                "pos": _vec(d["pos"], "pos"), "kinematic": _flag(d, "kinematic")}
     if "rpy" in d:
         kw["rpy"] = _vec(d["rpy"], "rpy")
     if d.get("mass") is not None:

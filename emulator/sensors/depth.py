@@ -28,6 +28,7 @@ import collections
 import math
 import time
 from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -104,7 +105,7 @@ class DepthSensorSpec:
         unknown = set(d) - set(known)
         if unknown:
             raise ValueError(f"unknown sensor keys {sorted(unknown)}")
-        kw = {}
+        kw: dict[str, Any] = {}
         for k, v in d.items():
             if k in ("pos", "rpy"):
                 kw[k] = tuple(float(x) for x in v)
@@ -115,7 +116,9 @@ class DepthSensorSpec:
             elif k == "host":
                 kw[k] = None if v is None else str(v)
             elif k == "see_arms":
-                kw[k] = bool(v)
+                if not isinstance(v, bool):
+                    raise ValueError(f"see_arms is true or false, got {v!r}")
+                kw[k] = v
             else:
                 kw[k] = float(v)
         return cls(**kw)

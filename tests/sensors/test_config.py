@@ -38,6 +38,7 @@ def test_sensors_get_ports_names_and_the_first_arms_host(tmp_path):
     ("{port: 30004, host: 127.0.0.2}", "taken"),
     ("{rate: 0}", "rate"),
     ("{pos: 3}", "sensor 0"),
+    ("{see_arms: 'no'}", "true or false"),
 ])
 def test_bad_sensors_get_clear_errors(tmp_path, entry, msg):
     with pytest.raises(config.ConfigError, match=msg):

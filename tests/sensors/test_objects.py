@@ -18,13 +18,13 @@ from emulator.physics.world import CellPhysics
 from models.cell import dual_cell
 from models.mjcf import SceneObject
 
-I = (1.0, 0.0, 0.0, 0.0)
+IDENTITY = (1.0, 0.0, 0.0, 0.0)
 
 
 # -- motions (pure) ----------------------------------------------------------------------------
 def test_twist_moves_linearly_and_turns_about_world_axes():
     m = om.parse_move({"velocity": [0.1, 0, -0.2], "angular": [0, 0, math.pi], "duration": 0.5},
-                      (1.0, 2.0, 3.0), I, t0=10.0)
+                      (1.0, 2.0, 3.0), IDENTITY, t0=10.0)
     assert m.pose(9.0)[0] == (1.0, 2.0, 3.0)  # before the start: where it was
     p, q = m.pose(10.25)
     assert p == pytest.approx((1.025, 2.0, 2.95)) and q == pytest.approx((math.cos(math.pi / 8), 0, 0, math.sin(math.pi / 8)))
@@ -33,12 +33,12 @@ def test_twist_moves_linearly_and_turns_about_world_axes():
 
 def test_waypoints_interpolate_hold_and_loop():
     req = {"waypoints": [{"t": 1.0, "pos": [1, 0, 0]}, {"t": 3.0, "pos": [1, 2, 0], "rpy": [0, 0, math.pi / 2]}]}
-    m = om.parse_move(req, (0.0, 0.0, 0.0), I, t0=5.0)
+    m = om.parse_move(req, (0.0, 0.0, 0.0), IDENTITY, t0=5.0)
     assert m.pose(5.5)[0] == pytest.approx((0.5, 0, 0))  # from where it was to the first waypoint
     assert m.pose(7.0)[0] == pytest.approx((1, 1, 0))
     assert m.pose(7.0)[1] == pytest.approx((math.cos(math.pi / 8), 0, 0, math.sin(math.pi / 8)), abs=0.02)
     assert m.pose(100.0)[0] == pytest.approx((1, 2, 0)) and m.done(8.0)
-    loop = om.parse_move({**req, "loop": True}, (0.0, 0.0, 0.0), I, t0=5.0)
+    loop = om.parse_move({**req, "loop": True}, (0.0, 0.0, 0.0), IDENTITY, t0=5.0)
     assert loop.pose(5.0 + 3.0 + 0.5)[0] == pytest.approx((0.5, 0, 0)) and not loop.done(1e6)
 
 
@@ -50,14 +50,14 @@ def test_waypoints_interpolate_hold_and_loop():
 ])
 def test_bad_moves_get_clear_errors(req, msg):
     with pytest.raises(ValueError, match=msg):
-        om.parse_move(req, (0.0, 0.0, 0.0), I, 0.0)
+        om.parse_move(req, (0.0, 0.0, 0.0), IDENTITY, 0.0)
 
 
 # -- physics -------------------------------------------------------------------------------------
 def test_a_kinematic_object_moves_without_a_rebuild_and_keeps_its_pose_across_one():
     cp = CellPhysics(dual_cell("ur10"), objects=[SceneObject("crate", "box", (0.1, 0.1, 0.1), (0, 0.7, 0.1), kinematic=True)])
     model = cp.model
-    cp.set_object_pose("crate", (0.3, 0.6, 0.2), I)
+    cp.set_object_pose("crate", (0.3, 0.6, 0.2), IDENTITY)
     assert cp.model is model and np.allclose(cp.object_pose("crate")[0], (0.3, 0.6, 0.2))
     cp.step(5)
     assert np.allclose(cp.object_pose("crate")[0], (0.3, 0.6, 0.2))  # physics does not move it
@@ -68,7 +68,7 @@ def test_a_kinematic_object_moves_without_a_rebuild_and_keeps_its_pose_across_on
     with pytest.raises(KeyError, match="crate"):
         cp.object_pose("crate")
     with pytest.raises(ValueError, match="static"):
-        cp.set_object_pose("pin", (0, 0, 0), I)
+        cp.set_object_pose("pin", (0, 0, 0), IDENTITY)
     with pytest.raises(ValueError, match="exists"):
         cp.add_object(SceneObject("pin", "box", (0.1,) * 3, (0, 0, 0)))
     with pytest.raises(ValueError, match="no mass"):
@@ -78,7 +78,7 @@ def test_a_kinematic_object_moves_without_a_rebuild_and_keeps_its_pose_across_on
 def test_a_free_object_is_teleported_at_rest():
     cp = CellPhysics(dual_cell("ur10"), objects=[SceneObject("ball", "sphere", (0.04,), (0.0, 0.8, 0.5), mass=0.2)])
     cp.step(100)  # falling
-    cp.set_object_pose("ball", (0.2, 0.8, 0.6), I)
+    cp.set_object_pose("ball", (0.2, 0.8, 0.6), IDENTITY)
     assert np.allclose(cp.object_pose("ball")[0], (0.2, 0.8, 0.6))
     j = cp.model.joint("ball_free")
     assert np.all(cp.data.qvel[int(j.dofadr[0]) : int(j.dofadr[0]) + 6] == 0)
@@ -110,6 +110,7 @@ def test_a_conveyor_in_the_cell_file_moves_on_the_cycle_grid():
     ({"name": "a", "shape": "box", "size": [0.1] * 3, "pos": [0, 0, 0], "move": {"velocity": [1, 0, 0]}}, "kinematic"),
     ({"name": "a b", "shape": "box", "size": [0.1] * 3, "pos": [0, 0, 0]}, "letters"),
     ({"name": "a", "shape": "box", "size": [0.1] * 3, "pos": [0, 0, 0], "colour": 1}, "unknown object keys"),
+    ({"name": "a", "shape": "box", "size": [0.1] * 3, "pos": [0, 0, 0], "kinematic": "false"}, "true or false"),
 ])
 def test_bad_cell_file_objects(bad, msg):
     cfg = config.build(control_port=None)
