@@ -8,6 +8,8 @@
    sensor off / rolling shutter / global shutter at 10 Hz, run interleaved in blocks of 100
    cycles (the cells take turns, so host noise hits them alike).
 3. Adding and removing a scene object (a model rebuild) and moving a kinematic one.
+4. With --realtime S: ``urhil emulate --model ur10e`` in its own process for S s each, sensor
+   off / 160x120 / 320x240 at 10 Hz: late cycles, CPU per cycle, cycle start lateness.
 """
 
 from __future__ import annotations
@@ -98,10 +100,33 @@ def objects_cost(n: int) -> None:
     print(f"   per-cycle move of a kinematic object: {summary(mv, ' us', 1e6)}")
 
 
+def realtime(seconds: float) -> None:
+    from urhil.pytest_plugin.process import SubnetLease, start
+
+    print(f"4. real-time ur10e cell in its own process, {seconds:g} s each")
+    for extra in ([], ["--depth-sensor"], ["--depth-sensor", "--depth-resolution", "320x240"]):
+        lease = SubnetLease.acquire()
+        p = start("--model", "ur10e", "--boot", "running", "--hosts", f"{lease.host(2)},{lease.host(3)}", *extra)
+        try:
+            time.sleep(seconds)
+            s = p.control.status()
+            sensors = p.control.sensors() if extra else []
+        finally:
+            p.stop()
+            lease.release()
+        cpu, late = s["cycle_cpu_us"], s["cycle_start_lateness_us"]
+        label = extra[-1] if len(extra) > 1 else "160x120" if extra else "off"
+        print(f"   {label:8s} cycles {s['cycle']}, late {s['late_cycles']}; CPU per cycle median "
+              f"{cpu['median']:.0f} us p99 {cpu['p99']:.0f} us; start lateness p99 {late['p99']:.0f} us"
+              + "".join(f"; {x['clouds']} clouds, CPU per cloud median {x['cloud_cpu_us']['median'] / 1e3:.1f} ms"
+                        for x in sensors))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--clouds", type=int, default=40)
     ap.add_argument("--seconds", type=float, default=6.0, help="per interleaved comparison")
+    ap.add_argument("--realtime", type=float, default=0.0, metavar="S", help="also run real-time cells")
     args = ap.parse_args()
     one_cloud(args.clouds)
     print("2. cell CPU per cycle, depth sensor at 10 Hz vs off (same run, interleaved)")
@@ -109,6 +134,8 @@ def main() -> None:
         for w, h in ((160, 120), (320, 240)):
             cycle_cost(model, args.seconds, w, h)
     objects_cost(args.clouds)
+    if args.realtime:
+        realtime(args.realtime)
 
 
 if __name__ == "__main__":
