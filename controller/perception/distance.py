@@ -42,16 +42,16 @@ class Clearance:
 _NONE = Clearance(math.inf, -1, "", np.full(3, np.nan), np.full(3, np.nan))
 
 
-def _frame(a: Array, b: Array) -> coal.Transform3s:
-    """Transform with origin at the segment's middle and z along it."""
+def _pose(a: Array, b: Array) -> coal.Transform3s:
+    """The coal capsule pose of segment a-b: origin at its middle, z along it."""
     d = b - a
-    n = float(np.linalg.norm(d))
+    n = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
     z = d / n if n > 1e-12 else np.array([0.0, 0.0, 1.0])
-    # Any x perpendicular to z: the capsule is symmetric about its axis.
-    x = np.cross(z, [1.0, 0.0, 0.0] if abs(z[0]) < 0.9 else [0.0, 1.0, 0.0])
-    x /= np.linalg.norm(x)
-    r = np.column_stack([x, np.cross(z, x), z])
-    return coal.Transform3s(r, 0.5 * (a + b))
+    # Any x perpendicular to z (the capsule is symmetric about its axis): z x e_x, or z x e_y.
+    x = np.array([0.0, z[2], -z[1]]) if abs(z[0]) < 0.9 else np.array([-z[2], 0.0, z[0]])
+    x /= math.sqrt(x @ x)
+    y = np.array([z[1] * x[2] - z[2] * x[1], z[2] * x[0] - z[0] * x[2], z[0] * x[1] - z[1] * x[0]])
+    return coal.Transform3s(np.column_stack([x, y, z]), 0.5 * (a + b))
 
 
 class DistanceQuery:
@@ -75,18 +75,27 @@ class DistanceQuery:
                                                                                        coal.Transform3s())
         return self._tree_obj
 
-    def _placed(self, segments: Array) -> list[coal.CollisionObject]:
+    def _placed(self, segments: Array, which: Array | None = None) -> list[tuple[int, coal.CollisionObject]]:
         out = []
-        for i, (a, b) in enumerate(segments):
-            n = float(np.linalg.norm(b - a))
+        for i in range(len(segments)) if which is None else which:
+            n = float(np.linalg.norm(segments[i, 1] - segments[i, 0]))
             if self._objs[i] is None or abs(n - self._lengths[i]) > 1e-6:  # the held object may change
                 self._objs[i] = coal.CollisionObject(coal.Capsule(float(self.geometry.radii[i]), n),
                                                      coal.Transform3s())
                 self._lengths[i] = n
             o = self._objs[i]
-            o.setTransform(_frame(a, b))
-            out.append(o)
+            o.setTransform(_pose(segments[i, 0], segments[i, 1]))
+            out.append((int(i), o))
         return out
+
+    def _near(self, snapshot: MapSnapshot, segments: Array, margin: float) -> Array:
+        """Indices of the capsules whose bounding box comes within `margin` of the map's: the
+        broad phase (most links are far from every obstacle)."""
+        lo, hi = snapshot.bounds
+        r = self.geometry.radii[:, None] + margin
+        c_lo = np.minimum(segments[:, 0], segments[:, 1]) - r
+        c_hi = np.maximum(segments[:, 0], segments[:, 1]) + r
+        return np.flatnonzero(np.all((c_lo <= hi) & (c_hi >= lo), axis=1))
 
     def per_capsule(self, snapshot: MapSnapshot, q_all: Sequence[float] | Array) -> Array:
         """(K,): each capsule's distance to the map (inf for an empty map)."""
@@ -97,7 +106,7 @@ class DistanceQuery:
         if tree is None:
             return [_NONE] * len(self.geometry)
         out = []
-        for i, o in enumerate(self._placed(self.geometry.place(q_all))):
+        for i, o in self._placed(self.geometry.place(q_all)):
             self._dres.clear()
             d = coal.distance(tree, o, self._dreq, self._dres)  # coal 3.0.3: point 1 is the octree's either way
             out.append(Clearance(float(d), i, self.geometry.labels[i], np.array(self._dres.getNearestPoint2()),
@@ -116,7 +125,8 @@ class DistanceQuery:
             return np.zeros(len(self.geometry), dtype=bool)
         self._creq.security_margin = float(margin)
         out = np.zeros(len(self.geometry), dtype=bool)
-        for i, o in enumerate(self._placed(self.geometry.place(q_all))):
+        seg = self.geometry.place(q_all)
+        for i, o in self._placed(seg, self._near(snapshot, seg, margin)):
             self._cres.clear()
             out[i] = coal.collide(tree, o, self._creq, self._cres) > 0
         return out

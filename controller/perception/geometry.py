@@ -77,11 +77,19 @@ class ArmGeometry:
         self.labels: tuple[str, ...] = tuple(c.label for c in caps) + (("held",) if held else ())
         self.radii: Array = np.array([c.radius for c in caps] + ([held.radius] if held else []))
         self.owner: Array = np.array([c.arm for c in caps] + ([-1] if held else []), dtype=int)
-        self._frames = sorted({c.frame for c in caps})
+        frames = sorted({c.frame for c in caps})
+        self._fixed = [f for f in frames if model.frames[f].parentJoint == 0]  # the bases: never move
+        self._moving = [f for f in frames if f not in self._fixed]
+        row = {f: i for i, f in enumerate(self._fixed + self._moving)}
+        self._cap_row = np.array([row[c.frame] for c in caps])
         self._local = np.stack([np.stack([c.p0, c.p1]) for c in caps])  # (K, 2, 3)
-        self._cap_frame = [c.frame for c in caps]
         self._q = pin.neutral(model)
         self._idx = [(a.pin_idx_q, a.q_slice) for a in kin.arms]
+        pin.framesForwardKinematics(model, kin.data, self._q)
+        n = len(frames)
+        self._rot, self._pos = np.zeros((n, 3, 3)), np.zeros((n, 3))
+        for i, f in enumerate(self._fixed):
+            self._rot[i], self._pos[i] = kin.data.oMf[f].rotation, kin.data.oMf[f].translation
 
     def __len__(self) -> int:
         return len(self.labels)
@@ -93,22 +101,20 @@ class ArmGeometry:
         for idx, sl in self._idx:
             self._q[idx] = qa[sl]
         pin.forwardKinematics(kin.model, kin.data, self._q)
-        frames = {}
-        for f in self._frames:
+        k = len(self._fixed)
+        for i, f in enumerate(self._moving, start=k):
             m = pin.updateFramePlacement(kin.model, kin.data, f)
-            frames[f] = (m.rotation.copy(), m.translation.copy())
-        out = np.empty((len(self), 2, 3))
-        for i, f in enumerate(self._cap_frame):
-            r, t = frames[f]
-            out[i] = self._local[i] @ r.T + t
-        if self.held is not None:
-            tl, tr = kin.fk_all(q_all, self.tcps)
-            a, b = tl[:3, 3], tr[:3, 3]
-            d = b - a
-            n = float(np.linalg.norm(d))
-            ins = min(self.held.inset, 0.49 * n) / n if n > 0 else 0.0
-            out[-1] = (a + d * ins, b - d * ins)
-        return out
+            self._rot[i], self._pos[i] = m.rotation, m.translation
+        rot, pos = self._rot[self._cap_row], self._pos[self._cap_row]
+        arms = np.einsum("kij,kpj->kpi", rot, self._local) + pos[:, None]
+        if self.held is None:
+            return arms
+        tl, tr = kin.fk_all(q_all, self.tcps)
+        a, b = tl[:3, 3], tr[:3, 3]
+        d = b - a
+        n = float(np.linalg.norm(d))
+        ins = min(self.held.inset, 0.49 * n) / n if n > 0 else 0.0
+        return np.concatenate([arms, np.array([[a + d * ins, b - d * ins]])])
 
 
 def point_segment_distance2(points: Array, seg: Array) -> Array:

@@ -30,6 +30,7 @@ import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import coal
 import numpy as np
@@ -85,6 +86,14 @@ class MapSnapshot:
     @property
     def empty(self) -> bool:
         return self.octree is None
+
+    @cached_property
+    def bounds(self) -> tuple[Array, Array]:
+        """Corners of the box around every occupied voxel (empty map: an inverted box)."""
+        if len(self.centres) == 0:
+            return np.full(3, np.inf), np.full(3, -np.inf)
+        h = 0.5 * self.resolution
+        return self.centres.min(axis=0) - h, self.centres.max(axis=0) + h
 
     def occupied(self, point: Array) -> bool:
         """Is the voxel holding `point` occupied (exact, from the voxel centres)?"""
