@@ -51,7 +51,7 @@ def tangent_spline(waypoints: Array, direction: Array | None) -> PolyPath:
 
 
 def retime_from(q_s: Array, qd_s: Array, waypoints: Array, limits: JointLimits, *, sd_max: SdCap | None = None,
-                arms: Sequence[str] | None = None, grid_per_segment: int = 4,
+                arms: Sequence[str] | None = None, grid_per_segment: int = 3,
                 plan_scale: float = PLAN_SCALE) -> JointTrajectory:
     """A trajectory from state (q_s, qd_s) through `waypoints` (the first one is q_s) to rest at
     the last, continuous in position and velocity with whatever brought the arms to (q_s, qd_s)."""

@@ -10,7 +10,7 @@ a security margin: about 10x cheaper than a distance (it stops at the first voxe
 margin), so the path check along a trajectory uses it and keeps `clearance` for the figures.
 
 A capsule of coal is centred on its frame origin along z: each world segment (a, b) becomes a
-transform with origin (a + b) / 2 and z along b - a. Like the geometry it uses, a query object
+pose with origin (a + b) / 2 and z along b - a (computed for the queried capsules at once). Like the geometry it uses, a query object
 belongs to one thread.
 """
 
@@ -42,16 +42,19 @@ class Clearance:
 _NONE = Clearance(math.inf, -1, "", np.full(3, np.nan), np.full(3, np.nan))
 
 
-def _pose(a: Array, b: Array) -> coal.Transform3s:
-    """The coal capsule pose of segment a-b: origin at its middle, z along it."""
-    d = b - a
-    n = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-    z = d / n if n > 1e-12 else np.array([0.0, 0.0, 1.0])
-    # Any x perpendicular to z (the capsule is symmetric about its axis): z x e_x, or z x e_y.
-    x = np.array([0.0, z[2], -z[1]]) if abs(z[0]) < 0.9 else np.array([-z[2], 0.0, z[0]])
-    x /= math.sqrt(x @ x)
-    y = np.array([z[1] * x[2] - z[2] * x[1], z[2] * x[0] - z[0] * x[2], z[0] * x[1] - z[1] * x[0]])
-    return coal.Transform3s(np.column_stack([x, y, z]), 0.5 * (a + b))
+def _poses(seg: Array) -> tuple[Array, Array, Array]:
+    """Coal capsule poses of segments (n, 2, 3): rotations (n, 3, 3) with z along each segment,
+    middles (n, 3), lengths (n,)."""
+    d = seg[:, 1] - seg[:, 0]
+    n = np.sqrt(np.einsum("kd,kd->k", d, d))
+    z = np.where(n[:, None] > 1e-12, d / np.maximum(n, 1e-12)[:, None], np.array([0.0, 0.0, 1.0]))
+    # Any x perpendicular to z (a capsule is symmetric about its axis): z x e_x, or z x e_y.
+    zero = np.zeros(len(z))
+    x = np.where((np.abs(z[:, 0]) < 0.9)[:, None], np.stack([zero, z[:, 2], -z[:, 1]], axis=1),
+                 np.stack([-z[:, 2], zero, z[:, 0]], axis=1))
+    x /= np.sqrt(np.einsum("kd,kd->k", x, x))[:, None]
+    y = np.cross(z, x)
+    return np.stack([x, y, z], axis=2), 0.5 * (seg[:, 0] + seg[:, 1]), n
 
 
 class DistanceQuery:
@@ -75,17 +78,21 @@ class DistanceQuery:
                                                                                        coal.Transform3s())
         return self._tree_obj
 
-    def _placed(self, segments: Array, which: Array | None = None) -> list[tuple[int, coal.CollisionObject]]:
+    def _placed(self, segments: Array, which: Sequence[int] | Array | None = None) -> list[tuple[int, coal.CollisionObject]]:
+        idx = np.arange(len(segments)) if which is None else np.asarray(which, dtype=int)
+        if len(idx) == 0:
+            return []
+        rot, mid, length = _poses(segments[idx])
         out = []
-        for i in range(len(segments)) if which is None else which:
-            n = float(np.linalg.norm(segments[i, 1] - segments[i, 0]))
-            if self._objs[i] is None or abs(n - self._lengths[i]) > 1e-6:  # the held object may change
-                self._objs[i] = coal.CollisionObject(coal.Capsule(float(self.geometry.radii[i]), n),
-                                                     coal.Transform3s())
-                self._lengths[i] = n
+        for k, i in enumerate(idx.tolist()):
             o = self._objs[i]
-            o.setTransform(_pose(segments[i, 0], segments[i, 1]))
-            out.append((int(i), o))
+            if o is None or abs(length[k] - self._lengths[i]) > 1e-6:  # the held object's may change
+                o = self._objs[i] = coal.CollisionObject(coal.Capsule(float(self.geometry.radii[i]), float(length[k])),
+                                                         coal.Transform3s())
+                self._lengths[i] = length[k]
+            o.setRotation(rot[k])
+            o.setTranslation(mid[k])
+            out.append((i, o))
         return out
 
     def _near(self, snapshot: MapSnapshot, segments: Array, margin: float) -> Array:
@@ -97,16 +104,22 @@ class DistanceQuery:
         c_hi = np.maximum(segments[:, 0], segments[:, 1]) + r
         return np.flatnonzero(np.all((c_lo <= hi) & (c_hi >= lo), axis=1))
 
-    def per_capsule(self, snapshot: MapSnapshot, q_all: Sequence[float] | Array) -> Array:
-        """(K,): each capsule's distance to the map (inf for an empty map)."""
-        return np.array([c.distance for c in self._each(snapshot, q_all)])
+    def per_capsule(self, snapshot: MapSnapshot, q_all: Sequence[float] | Array,
+                    which: Sequence[int] | Array | None = None) -> Array:
+        """(K,): each capsule's distance to the map (inf for an empty map, and for the capsules
+        not in `which` when it is given)."""
+        out = np.full(len(self.geometry), np.inf)
+        for c in self._each(snapshot, q_all, which):
+            out[c.index] = c.distance
+        return out
 
-    def _each(self, snapshot: MapSnapshot, q_all: Sequence[float] | Array) -> list[Clearance]:
+    def _each(self, snapshot: MapSnapshot, q_all: Sequence[float] | Array,
+              which: Sequence[int] | Array | None = None) -> list[Clearance]:
         tree = self._map_obj(snapshot)
         if tree is None:
-            return [_NONE] * len(self.geometry)
+            return [_NONE]
         out = []
-        for i, o in self._placed(self.geometry.place(q_all)):
+        for i, o in self._placed(self.geometry.place(q_all), which):
             self._dres.clear()
             d = coal.distance(tree, o, self._dreq, self._dres)  # coal 3.0.3: point 1 is the octree's either way
             out.append(Clearance(float(d), i, self.geometry.labels[i], np.array(self._dres.getNearestPoint2()),
@@ -130,3 +143,16 @@ class DistanceQuery:
             self._cres.clear()
             out[i] = coal.collide(tree, o, self._creq, self._cres) > 0
         return out
+
+    def any_conflict(self, snapshot: MapSnapshot, q_all: Sequence[float] | Array, margin: float) -> bool:
+        """Is any capsule closer than `margin` to the map? (conflicts(), stopping at the first)."""
+        tree = self._map_obj(snapshot)
+        if tree is None:
+            return False
+        self._creq.security_margin = float(margin)
+        seg = self.geometry.place(q_all)
+        for _, o in self._placed(seg, self._near(snapshot, seg, margin)):
+            self._cres.clear()
+            if coal.collide(tree, o, self._creq, self._cres) > 0:
+                return True
+        return False

@@ -141,7 +141,8 @@ def _pose_at(tail: Tail, s: float) -> Array:
     ds = tail.sigma[k + 1] - tail.sigma[k]
     f = min(max((s - tail.sigma[k]) / ds, 0.0), 1.0) if ds > 0 else 1.0
     t = np.eye(4)
-    t[:3, :3] = a[:3, :3] @ rotvec_to_matrix(matrix_to_rotvec(a[:3, :3].T @ b[:3, :3]) * f)
+    same = float(np.abs(a[:3, :3] - b[:3, :3]).max()) < 1e-12  # a carry usually keeps its orientation: no slerp
+    t[:3, :3] = a[:3, :3] if same else a[:3, :3] @ rotvec_to_matrix(matrix_to_rotvec(a[:3, :3].T @ b[:3, :3]) * f)
     t[:3, 3] = a[:3, 3] + (b[:3, 3] - a[:3, 3]) * f
     return t
 
@@ -202,7 +203,7 @@ class Replanner:
         if snap.empty:
             return None
         idx = self._check_index(tail.sigma)
-        bad = np.array([self.query.conflicts(snap, tail.knots[i], self.cfg.margin).any() for i in idx])
+        bad = np.array([self.query.any_conflict(snap, tail.knots[i], self.cfg.margin) for i in idx])
         if not bad.any():
             return None
         first, last = int(np.argmax(bad)), len(bad) - 1 - int(np.argmax(bad[::-1]))
@@ -214,7 +215,7 @@ class Replanner:
         """The margin check about every check_every m (waypoints are <= eef_step apart), and the last."""
         stride = max(1, round(self.cfg.check_every / self.cfg.eef_step))
         for i in [*range(0, len(waypoints), stride), len(waypoints) - 1]:
-            if self.query.conflicts(snap, waypoints[i], self.cfg.margin).any():
+            if self.query.any_conflict(snap, waypoints[i], self.cfg.margin):
                 return False
         return True
 
@@ -239,16 +240,33 @@ class Replanner:
         the joint spline through their IK is smooth too (straight lines between sparse targets
         would put a kink into the joint path at every target)."""
         end = float(tail.sigma[-1])
-        out = []
+        ss = []
         s = 0.0
         while s < end - 1e-9:
             slope = d.height * max(bump_slope(s, up, down), bump_slope(min(s + self.cfg.eef_step, end), up, down))
             s = min(s + self.cfg.eef_step / (1.0 + slope), end)  # the base path may rise already
             if end - s < 0.3 * self.cfg.eef_step:
                 s = end  # no sliver of a last step
-            p = _pose_at(tail, s)
-            p[:3, 3] += d.direction * (d.height * float(bump(np.array([s]), up, down)[0]))
-            out.append(p)
+            ss.append(s)
+        return self._poses_at(tail, np.array(ss), d.direction * d.height, up, down)
+
+    @staticmethod
+    def _poses_at(tail: Tail, ss: Array, offset: Array, up: tuple[float, float],
+                  down: tuple[float, float]) -> list[Array]:
+        """Poses of the tail at arc lengths ss, displaced by offset b(s)."""
+        p = np.array([t[:3, 3] for t in tail.poses])
+        pos = np.column_stack([np.interp(ss, tail.sigma, p[:, i]) for i in range(3)])
+        pos += bump(ss, up, down)[:, None] * offset[None]
+        r0 = tail.poses[0][:3, :3]
+        # A carry keeps its orientation (to the joint spline's ~1e-9): one rotation, no slerp per target.
+        fixed = all(float(np.abs(t[:3, :3] - r0).max()) < 1e-7 for t in tail.poses)
+        out = []
+        for k, s in enumerate(ss):
+            t = _pose_at(tail, float(s)) if not fixed else np.eye(4)
+            if fixed:
+                t[:3, :3] = r0
+            t[:3, 3] = pos[k]
+            out.append(t)
         return out
 
     def build(self, snap: MapSnapshot, tail: Tail, d: Detour, c0: float, c1: float,
@@ -282,8 +300,8 @@ class Replanner:
         worst = self.cfg.margin
         for i in {int(bad[0]), int(bad[len(bad) // 2]), int(bad[-1])}:
             flagged = np.flatnonzero(self.query.conflicts(snap, tail.knots[i], self.cfg.margin))
-            d = self.query.per_capsule(snap, tail.knots[i])
             if len(flagged):
+                d = self.query.per_capsule(snap, tail.knots[i], flagged)
                 worst = min(worst, float(d[flagged].min()))
         return max(self.cfg.margin - worst, 0.0)
 
