@@ -33,6 +33,7 @@ from emulator.arm.arm import HOME_Q, ArmConfig
 from emulator.physics.objects import object_from_dict
 from emulator.sensors.depth import DEFAULT_PORT, DepthSensorSpec
 from emulator.version import CB3_DEFAULT, E_SERIES_DEFAULT, SoftwareVersion
+from models.mjcf import PLATE_BODY, SCENE_BODY, TABLE_BODY
 
 STANDARD_PORTS = {
     "dashboard": 29999,
@@ -218,6 +219,9 @@ def add_objects(cfg: CellConfig, entries: list, where: str = "objects") -> None:
             raise ConfigError(f"{where}: object {i}: {err}") from None
         if any(o.name == obj.name for o in cfg.objects):
             raise ConfigError(f"{where}: object name {obj.name!r} is used twice")
+        if obj.name in (PLATE_BODY, TABLE_BODY, SCENE_BODY) or any(
+                obj.name == s.arm.name or obj.name.startswith(s.arm.name + "_") for s in cfg.arms):
+            raise ConfigError(f"{where}: object name {obj.name!r} clashes with the cell's names")
         cfg.objects.append(obj)
         if move is not None:
             cfg.object_moves[obj.name] = move

@@ -166,8 +166,12 @@ class CellPhysics:
         mocap = {m_old.body(b).name: (d_old.mocap_pos[k].copy(), d_old.mocap_quat[k].copy())
                  for b in range(m_old.nbody) if (k := int(m_old.body_mocapid[b])) >= 0}
         t = float(d_old.time)
-        self.objects = objects
-        self._build()
+        old, self.objects = self.objects, objects
+        try:
+            self._build()
+        except Exception:  # a bad object (a name clash): the world stays as it was
+            self.objects = old
+            raise
         m, d = self.model, self.data
         for name, (qp, qv) in saved.items():
             j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)

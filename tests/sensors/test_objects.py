@@ -111,6 +111,8 @@ def test_a_conveyor_in_the_cell_file_moves_on_the_cycle_grid():
     ({"name": "a b", "shape": "box", "size": [0.1] * 3, "pos": [0, 0, 0]}, "letters"),
     ({"name": "a", "shape": "box", "size": [0.1] * 3, "pos": [0, 0, 0], "colour": 1}, "unknown object keys"),
     ({"name": "a", "shape": "box", "size": [0.1] * 3, "pos": [0, 0, 0], "kinematic": "false"}, "true or false"),
+    ({"name": "table", "shape": "box", "size": [0.1] * 3, "pos": [0, 0, 0]}, "clashes"),
+    ({"name": "right_x", "shape": "box", "size": [0.1] * 3, "pos": [0, 0, 0]}, "clashes"),
 ])
 def test_bad_cell_file_objects(bad, msg):
     cfg = config.build(control_port=None)
@@ -201,7 +203,9 @@ def test_control_endpoint_errors(api):
         ctl.move_object("fixture", velocity=[1, 0, 0])
     with pytest.raises(ControlError, match="400 a move takes exactly one"):
         ctl.move_object("fixture")
-    assert [o["kind"] for o in ctl.objects()] == ["static"]
+    with pytest.raises(ControlError, match="400 .*clashes"):
+        ctl.add_object("left_box", "box", [0.1] * 3, [0, 0.8, 0.1])
+    assert [o["kind"] for o in ctl.objects()] == ["static"]  # the world is as it was
 
 
 def test_the_arms_at_home_are_seen_unless_hidden():

@@ -72,12 +72,13 @@ def test_round_trip_in_any_segmentation(items, data):
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.lists(clouds, min_size=1, max_size=3), st.data())
 def test_round_trip_through_a_real_socket(items, data):
+    frames = [encode_cloud(**c) for c in items]
+    stream = b"".join(frames)
+    cuts = _cuts(len(stream), data)  # every draw before the sockets: nothing can leave them open
+    recv_size = data.draw(st.sampled_from([1, 7, 104, 4096, 65536]))
     srv = socket.socket()
     srv.bind(("127.0.0.1", 0))
     srv.listen(1)
-    frames = [encode_cloud(**c) for c in items]
-    stream = b"".join(frames)
-    cuts = _cuts(len(stream), data)
 
     def send() -> None:
         conn, _ = srv.accept()
@@ -89,11 +90,13 @@ def test_round_trip_through_a_real_socket(items, data):
     t = threading.Thread(target=send)
     t.start()
     dec, got = CloudDecoder(), []
-    with socket.create_connection(srv.getsockname(), timeout=5) as c:
-        while chunk := c.recv(int(data.draw(st.sampled_from([1, 7, 104, 4096, 65536])))):
-            got += dec.feed(chunk)
-    t.join()
-    srv.close()
+    try:
+        with socket.create_connection(srv.getsockname(), timeout=5) as c:
+            while chunk := c.recv(recv_size):
+                got += dec.feed(chunk)
+    finally:
+        t.join(5)
+        srv.close()
     assert len(got) == len(items)
     for g, w in zip(got, items, strict=True):
         _check(g, w)
