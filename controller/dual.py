@@ -11,6 +11,9 @@ both arms get the same trajectory instant, and on a cell whose arms run in the s
 cycle they apply it in the same cycle, so the carry keeps the TCPs' relative pose. Lockstep:
 the loop answers both arms' states (``ack``) after writing that cycle's commands, so the
 cell advances one cycle per loop iteration and a run depends on controller timestamps only.
+The loop acts on *cycle ends* there (a state, or the cell's tick for a state a fault held or
+lost: no command that cycle, as in real time); planning reads the cycle in hand; recovery
+steps the held cell itself (controller.lockstep), so faults and recoveries replay too.
 
 Carry with recovery: ``carry()`` plans the carry (controller.motion.carry_trajectory) from
 the measured joints, runs it; after a fault the supervisor recovers the cell, the right arm is
@@ -45,6 +48,7 @@ from controller.motion import (
 )
 from controller.motion.cartesian import DEFAULT_TCP_SPEED
 from controller.motion.trajectory import Trajectory
+from controller.lockstep import Pacer
 from controller.state import StateSync
 from controller.supervisor import Confirm, Fault, Supervisor
 
@@ -123,8 +127,11 @@ class DualArmController:
         self._holding = False
         self.lockstep_start = lockstep_start  # controller time of the first run (lockstep): runs repeat bit for bit
         self._hold_seen = [0, 0]
+        self.pacer: Pacer | None = None  # lockstep: steps the held cell outside the loop
         for b in self.backends:
             b.set_listener(self.sync.on_state, self.sync.on_link)  # type: ignore[call-arg]
+            if lockstep:
+                b.cycle_listener = self.sync.on_cycle  # type: ignore[attr-defined]
 
     # -- lifecycle ----------------------------------------------------------------------------------
 
@@ -139,7 +146,10 @@ class DualArmController:
         if len(set(periods)) != 1:
             raise HalError(f"arms with different control cycles {periods} cannot share one loop")
         self.sync.periods = tuple(periods)
-        self.supervisor = Supervisor(self.backends, self.sync, **self._sup_args)  # type: ignore[arg-type]
+        if self.lockstep:
+            self.pacer = Pacer(self.backends, self.sync, HalError)
+        self.supervisor = Supervisor(self.backends, self.sync, pacer=self.pacer,  # type: ignore[arg-type]
+                                     **self._sup_args)
         self._wait(lambda: all(self.sync.latest(i) is not None for i in range(2)), 5.0, "first states")
         self._wait(lambda: all(c.ready and getattr(c, "samples", 10**9) * self.period >= 1.0
                                for c in self.sync.clocks), 10.0, "a second of clock estimates")
@@ -191,11 +201,13 @@ class DualArmController:
         return self._loop(traj, sup, sync, bs, dt)
 
     def _lockstep_hold(self) -> None:
-        """Lockstep: hold the clock before reading the state a plan starts from."""
+        """Lockstep: hold the clock before reading the state a plan starts from (the cycle in hand)."""
         if self.lockstep:
             if self.lockstep_start is not None and not self._holding:
                 self._hold_at(self.lockstep_start)
             self._hold_clock(True)
+            if self.pacer is not None:
+                self.pacer.wait_in_hand("a plan's start state")
 
     def _hold_at(self, t_start: float) -> None:
         """Lockstep: let the cell run until controller time t_start, then hold it there."""
@@ -238,13 +250,22 @@ class DualArmController:
         wait = dt if not self.lockstep else 0.05
         while True:
             updates = sync.wait(updates, wait)
+            if self.lockstep:  # decide at cycle ends only, on what the robot programs' sockets hold
+                if not all(b.cycles > b.acked or not b.state_link for b in bs):  # type: ignore[attr-defined]
+                    continue
+                for b in bs:
+                    b.settle()  # type: ignore[attr-defined]
             now = sync.now()
             fault = sup.check(now)
             if fault is not None:
                 res.fault = sup.stop_all(fault)
                 return res
             sts = [sync.latest(0), sync.latest(1)]
-            if any(s is None or s.seq <= k for s, k in zip(sts, seen, strict=True)):
+            if self.lockstep and not all(b.cycle_state for b in bs):  # type: ignore[attr-defined]
+                for b in bs:  # a state held or lost by a fault: no command this cycle
+                    b.ack()
+                continue
+            if not self.lockstep and any(s is None or s.seq <= k for s, k in zip(sts, seen, strict=True)):
                 continue
             c0 = time.perf_counter_ns()
             seen = [s.seq for s in sts]  # type: ignore[union-attr]
@@ -268,10 +289,10 @@ class DualArmController:
                 f = Fault(self.names[i], "command", str(e), time.perf_counter(), 0)
                 res.fault = sup.stop_all(f)
                 return res
-            if self.lockstep:
+            done = t >= end
+            if done:  # before the answer (lockstep: the hold acts in the next cycle, as in real time)
                 for b in bs:
-                    b.ack()
-                self._hold_seen = list(seen)
+                    b.hold()
             res.cycles += 1
             res.t_end = t
             res.cost_ns.append(time.perf_counter_ns() - c0)
@@ -279,11 +300,13 @@ class DualArmController:
                 p = sync.pair(sync.common_instant() or now)
                 if p is not None:
                     res.skew.append(p.t_ctrl[0] - p.t_ctrl[1])
-            if self.on_cycle is not None:
+            if self.on_cycle is not None:  # lockstep: the cell is still held (the hook acts in this cycle)
                 self.on_cycle(res.cycles, t)
-            if t >= end:
+            if self.lockstep:
                 for b in bs:
-                    b.hold()
+                    b.ack()
+                self._hold_seen = list(seen)
+            if done:
                 res.completed = True
                 return res
 
@@ -308,7 +331,7 @@ class DualArmController:
 
     def recover(self, timeout: float = 60.0) -> None:
         assert self.supervisor is not None
-        self._hold_clock(False)  # the lockout and the restarts need the cell's clock to run
+        self._hold_clock(True)  # lockstep: the supervisor steps the held cell (controller.lockstep)
         self.supervisor.recover(timeout)
 
     def regrasp(self, rel: Array) -> RunResult | None:

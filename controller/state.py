@@ -6,7 +6,9 @@ fits the lower envelope of h - tau against tau (the minimum of each chunk of pac
 robust Theil-Sen line through those minima): c is the offset, r the drift of that arm's clock
 against the host's. Maps go both ways: ``to_host(tau)``, ``to_ctrl(h)``. In lockstep the host
 clock means nothing; ``FixedClock`` maps tau by a constant (set when the loop starts), so the
-pair depends on controller timestamps only and runs are deterministic.
+pair depends on controller timestamps only and runs are deterministic. There an arm's age is
+counted in its own controller time too: its newest cycle end (``on_cycle``: a state, or the
+cell's tick when a fault held the state) minus its newest state.
 
 Pair. ``StateSync`` keeps the last few states of every arm in a tuple that the receive thread
 replaces whole (publishing is one reference assignment: no lock on the read side). ``pair(T)``
@@ -152,6 +154,7 @@ class StateSync:
         self.cond = threading.Condition()
         self.links = [True for _ in self.arms]
         self.updates = 0
+        self.cycle_t = [float("-inf") for _ in self.arms]  # lockstep: newest cycle end per arm
 
     # -- writers (receive threads) -----------------------------------------------------------------
 
@@ -163,6 +166,13 @@ class StateSync:
             h = ()
         self._hist[i] = (h + (st,))[-HISTORY:]
         self.links[i] = True
+        with self.cond:
+            self.updates += 1
+            self.cond.notify_all()
+
+    def on_cycle(self, arm: str, t_ctrl: float) -> None:
+        """Lockstep: arm's cycle at controller time ``t_ctrl`` ended (with or without a state)."""
+        self.cycle_t[self.index[arm]] = t_ctrl
         with self.cond:
             self.updates += 1
             self.cond.notify_all()
@@ -194,6 +204,8 @@ class StateSync:
         h = self._hist[i]
         if not h:
             return float("inf")
+        if self.lockstep and self.cycle_t[i] > float("-inf"):
+            return max(0.0, self.cycle_t[i] - h[-1].t_ctrl)
         return now - self.clocks[i].to_host(h[-1].t_ctrl)
 
     def align_lockstep(self) -> None:
@@ -232,7 +244,7 @@ class StateSync:
             qs.append(q)
             qds.append(qd)
             taus.append(tau)
-            age = now - c.to_host(h[-1].t_ctrl)
+            age = self.age(i, now) if self.lockstep else now - c.to_host(h[-1].t_ctrl)
             ages.append(age)
             stale.append(age > self.stale_cycles * dt or not self.links[i])
         return StatePair(t, np.concatenate(qs), np.concatenate(qds), tuple(taus), tuple(h[-1] for h in hists),

@@ -14,6 +14,12 @@ up what is not RUNNING; restart the robot-side programs that are not running; wa
 arms are at rest. On real arms every unlock needs an operator's confirmation (UR forbids
 automatic resets): ``confirm(arm, what)`` is called and must return True; ``auto_unlock``
 (emulated cells only, never the default) skips it.
+
+Lockstep (``pacer``, controller.lockstep): the same recovery on the cell's cycles. Every wait
+steps the cell until its condition holds at a cycle end, timeouts count controller time, every
+request is made while the cell is held: the dashboard unlock is retried every 0.25 s of
+controller time until the lockout is over, the robot program is ended and sent again without
+any wall-clock wait, so a recovery replays cycle for cycle.
 """
 
 from __future__ import annotations
@@ -33,6 +39,7 @@ from controller.hal.base import (
     ArmBackend,
     HalError,
 )
+from controller.lockstep import Pacer
 from controller.state import StateSync
 
 log = logging.getLogger(__name__)
@@ -91,7 +98,8 @@ def classify(backend: ArmBackend, sync: StateSync, i: int, stale_after: float, n
 
 class Supervisor:
     def __init__(self, backends: Sequence[ArmBackend], sync: StateSync, *, stale_after: float | None = None,
-                 auto_unlock: bool = False, confirm: Confirm | None = None, emulated: bool = False) -> None:
+                 auto_unlock: bool = False, confirm: Confirm | None = None, emulated: bool = False,
+                 pacer: Pacer | None = None) -> None:
         if auto_unlock and not emulated:
             raise ValueError("auto_unlock is for emulated cells only: real arms need an operator's confirmation")
         self.backends = list(backends)
@@ -100,6 +108,7 @@ class Supervisor:
         self.stale_after = stale_after if stale_after is not None else max(5 * period, STALE_AFTER)
         self.auto_unlock, self.confirm = auto_unlock, confirm
         self.faults: list[Fault] = []
+        self.pacer = pacer
 
     def check(self, now: float) -> Fault | None:
         for i, b in enumerate(self.backends):
@@ -141,6 +150,9 @@ class Supervisor:
             raise RecoveryError(f"{arm}: {what} needs an operator's confirmation")
 
     def _wait(self, pred: Callable[[], bool], timeout: float, what: str) -> None:
+        if self.pacer is not None:
+            self.pacer.until(pred, timeout, what)
+            return
         end = time.monotonic() + timeout
         while not pred():
             if time.monotonic() > end:
@@ -169,19 +181,49 @@ class Supervisor:
             st = sync.latest(i)
             assert st is not None
             if st.robot_mode != ROBOT_RUNNING:
-                b.power_up(timeout)
+                self._power_up(b, i, timeout)
         for i, b in enumerate(self.backends):
             st = sync.latest(i)
             if not b.control_link or st is None or st.runtime_state != RUNTIME_PLAYING:
-                b.stop_control()
-                b.start_control()
-                b.hold()
+                self._restart_program(b, i, timeout)
         self._wait(lambda: all((s := sync.latest(i)) is not None and s.moving_ok
                                and float(np.max(np.abs(s.qd))) < 1e-3 for i in range(len(self.backends))),
                    timeout, "arms ready and at rest")
         self._wait(lambda: all(b.control_link for b in self.backends), timeout, "control programs linked")
 
+    def _power_up(self, b: ArmBackend, i: int, timeout: float) -> None:
+        if self.pacer is None:
+            b.power_up(timeout)
+            return
+        mode = lambda: (s := self.sync.latest(i)) is not None and s.robot_mode  # noqa: E731
+        if mode() not in (5, ROBOT_RUNNING):  # IDLE: powered, brakes on
+            b.robot_mode_request("power on")  # type: ignore[attr-defined]
+            self._wait(lambda: mode() in (5, ROBOT_RUNNING), timeout, f"{b.name} powered")
+        if mode() != ROBOT_RUNNING:
+            b.robot_mode_request("brake release")  # type: ignore[attr-defined]
+            self._wait(lambda: mode() == ROBOT_RUNNING, timeout, f"{b.name} running")
+
+    def _restart_program(self, b: ArmBackend, i: int, timeout: float) -> None:
+        if self.pacer is None:
+            b.stop_control()
+            b.start_control()
+            b.hold()
+            return
+        b.end_program()  # type: ignore[attr-defined]
+        # A paused program (protective stop) reads nothing: the new one replaces it.
+        self._wait(lambda: not b.control_link or (s := self.sync.latest(i)) is None
+                   or s.runtime_state != RUNTIME_PLAYING, timeout, f"{b.name} program ended")
+        gen = b.begin_program()  # type: ignore[attr-defined]
+        rev = b.driver.reverse  # type: ignore[attr-defined]
+        self._wait(lambda: b.control_link and rev.generation > gen
+                   and (s := self.sync.latest(i)) is not None and s.runtime_state == RUNTIME_PLAYING,
+                   timeout, f"{b.name} program running and linked")
+        b.hold()
+
     def _unlock(self, b: ArmBackend, i: int, timeout: float) -> None:
+        if self.pacer is not None:
+            self._unlock_lockstep(b, i, timeout)
+            return
         end = time.monotonic() + timeout
         while True:
             st = self.sync.latest(i)
@@ -194,3 +236,19 @@ class Supervisor:
                 time.sleep(0.05)
             except HalError:  # still in the 5 s lockout: try again
                 time.sleep(0.25)
+
+    def _unlock_lockstep(self, b: ArmBackend, i: int, timeout: float) -> None:
+        pacer = self.pacer
+        assert pacer is not None
+        limit = pacer.steps + round(timeout / pacer.period)
+        stopped = lambda: (s := self.sync.latest(i)) is not None and bool(  # noqa: E731
+            s.safety_status_bits & PROTECTIVE_STOP_BIT or s.safety_mode == 3)
+        while stopped():
+            if pacer.steps > limit:
+                raise RecoveryError(f"{b.name}: protective stop not unlocked within {timeout} s")
+            try:
+                b.unlock_protective_stop()  # answered while the cell is held
+            except HalError:  # still in the 5 s lockout (controller time): try again
+                pacer.advance(0.25, f"{b.name} lockout")
+                continue
+            pacer.step(f"{b.name} unlock")

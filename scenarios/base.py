@@ -1,8 +1,9 @@
 """A scenario: the cell, the controller task, a fault schedule timed on the carry, and oracles.
 
-Faults are added once the carry has run ``trigger`` seconds of trajectory time (from a thread,
-so the HTTP call never blocks the control loop); ``after``/``duration``/``repeat`` in a spec
-count from that moment on the cell's clock. An oracle is a function of the run record
+Faults are added once the carry has run ``trigger`` seconds of trajectory time (lockstep: while
+the cell is held, starting ``at`` a cell time fixed by that cycle; real time: from a thread, so
+the HTTP call never blocks the control loop); ``after``/``duration``/``repeat`` in a spec count
+from that moment on the cell's clock. An oracle is a function of the run record
 (``scenarios.runner.RunRecord``) returning a ``Verdict``: passed or not, and the figure it saw.
 """
 
@@ -35,7 +36,7 @@ class Scenario:
     faults: tuple[dict[str, Any], ...]
     oracles: tuple[Oracle, ...]
     model: str = "ur10e"
-    clock: str = "realtime"
+    clock: str = "lockstep"  # lockstep: replays identically with the same seed | realtime: the wall clock
     task: str = "carry"  # carry: the standard bimanual carry (recovering) | collide: a joint move into the other arm
     trigger: float = 0.5  # s of carry trajectory time when the faults are added
     tcp_speed: float = 0.25  # m/s

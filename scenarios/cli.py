@@ -1,4 +1,4 @@
-"""``urhil scenario list`` and ``urhil scenario run NAME [--seed N] [--record FILE.rrd] [--viz]``."""
+"""``urhil scenario list`` and ``urhil scenario run NAME [--seed N] [--clock lockstep|realtime] [--record FILE.rrd] [--viz]``."""
 
 from __future__ import annotations
 
@@ -27,7 +27,7 @@ def _run(args: argparse.Namespace) -> int:
         print(f"urhil scenario: {e.args[0]}", file=sys.stderr)
         return 2
     try:
-        rep = run(sc, seed=args.seed, record=args.record, viz=args.viz)
+        rep = run(sc, seed=args.seed, record=args.record, viz=args.viz, clock=args.clock)
     except RuntimeError as e:  # the emulator did not start (e.g. --record without the viz extra)
         print(f"urhil scenario: {e}", file=sys.stderr)
         return 2
@@ -46,4 +46,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--record", metavar="FILE.rrd", help="record the cell to a rerun file (viz extra)")
     r.add_argument("--viz", action="store_true", help="live view in a local rerun viewer (viz extra)")
     r.add_argument("--json", action="store_true", help="the report as JSON")
+    r.add_argument("--clock", choices=["lockstep", "realtime"], default=None,
+                   help="lockstep (default): virtual time, replays identically with the same seed; "
+                        "realtime: the wall clock")
     r.set_defaults(func=_run)

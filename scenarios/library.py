@@ -1,5 +1,5 @@
 """The scenario library: each fault family during the standard bimanual carry (UR10e unless
-named otherwise, real-time clock). Faults are added 0.5 s into the carry (see ``base``).
+named otherwise; lockstep clock, ``--clock realtime`` for the wall clock). Faults are added 0.5 s into the carry (see ``base``).
 
 Common oracles of a fault that stops the carry: the supervisor names the arm and the kind,
 both arms are at rest (physics) soon after the news, the carry completes after recovery with

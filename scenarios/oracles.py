@@ -76,15 +76,17 @@ def both_stopped_within(ms: float, arms: tuple[str, ...] = ("left", "right")) ->
         if x is None:
             return Verdict(False, "no fault to stop on")
         period = rec.c.period
-        nxt = [t for t in rec.run_starts if t > x.news_at]
+        lockstep = getattr(rec, "lockstep", False)  # lockstep: no host time, controller time throughout
+        t0 = rec.news_ctrl(x) if lockstep else x.news_at
+        nxt = [t for t in (rec.run_starts_ctrl if lockstep else rec.run_starts) if t > t0]
         cycles = int((ms * 1e-3 + HOLD_AFTER) / period)  # the recovery may power up (brake release) later
         if nxt:
-            cycles = min(cycles, int((nxt[0] - x.news_at) / period))
+            cycles = min(cycles, int((nxt[0] - t0) / period))
         lags = {}
         for k, arm in enumerate(("left", "right")):
             if arm not in arms:
                 continue
-            t_news = rec.c.sync.clocks[k].to_ctrl(x.news_at)
+            t_news = t0 if lockstep else rec.c.sync.clocks[k].to_ctrl(x.news_at)
             t = rest_lag(rec.traces[arm], t_news, cycles, period)
             lags[arm] = None if t is None else t * 1e3
         worst = max((v for v in lags.values() if v is not None), default=math.inf)

@@ -2,8 +2,14 @@
 (own backend, PC-side reverse servers on the lease's .1, so parallel runs never share a port),
 the seed, the task with its faults, then the oracles on the run record.
 
-``run(scenario, seed=0, record=None, viz=False) -> dict``: the report (scenario, seed, passed,
-wall_s, oracles: [{name, ok, figure}], faults, error).
+``run(scenario, seed=0, record=None, viz=False, clock=None) -> dict``: the report (scenario,
+seed, clock, passed, wall_s, oracles: [{name, ok, figure}], faults, error).
+
+Clocks. ``lockstep`` (the default): the cell runs on virtual time paced by the controller
+(controller.lockstep), the faults are added while the cell is held, timed from the trigger
+cycle in cell time (``at``), so a scenario replays identically with the same seed and the 5 s
+lockouts cost no wall time. ``realtime``: the cell on the wall clock, faults added from a
+thread when the carry reaches the trigger (the timing then depends on the host).
 """
 
 from __future__ import annotations
@@ -28,6 +34,8 @@ from urhil.pytest_plugin.process import EmulatorProcess, SubnetLease, start
 
 log = logging.getLogger(__name__)
 ARMS = ("left", "right")
+LOCKSTEP_START = 70.0  # s controller time of the first run (lockstep): setup ends well before it
+INJECT_LEAD = 0.04  # s of cell time from the trigger cycle to the injection (lockstep, >= 2 cycles)
 
 
 @dataclass
@@ -38,6 +46,7 @@ class RunRecord:
     seed: int
     c: DualArmController
     task: CarryTask
+    clock: str = "lockstep"
     result: CarryResult | None = None
     runs: list[RunResult] = field(default_factory=list)  # the task's runs (carry and regrasp)
     error: str | None = None  # exception out of the task (e.g. a recovery that failed)
@@ -52,6 +61,8 @@ class RunRecord:
     t_task_start: float = 0.0  # host time the task started
     t_task_end: float = 0.0
     run_starts: list[float] = field(default_factory=list)  # host time of each run's first cycle
+    run_starts_ctrl: list[float] = field(default_factory=list)  # left controller time of each run's first cycle
+    injected_ctrl: float | None = None  # left controller time of the trigger cycle
     final_q: np.ndarray | None = None
 
     @property
@@ -69,12 +80,24 @@ class RunRecord:
     def completed(self) -> bool:
         return self.result is not None and self.result.completed
 
+    @property
+    def lockstep(self) -> bool:
+        return self.clock == "lockstep"
 
-def _controller(emu: EmulatorProcess, lease: SubnetLease, sc: Scenario) -> DualArmController:
+    def news_ctrl(self, f: Fault) -> float:
+        """Controller time of a fault's news (lockstep: a state's time, or the loop's clock)."""
+        if f.news_seq:
+            return f.news_tctrl
+        return self.c.sync.clocks[0].to_ctrl(f.news_at)
+
+
+def _controller(emu: EmulatorProcess, lease: SubnetLease, sc: Scenario, clock: str) -> DualArmController:
     kin = CellKinematics(dual_cell(sc.model))
-    bs = [make_backend("own", name, emu.endpoints[name], index=i, pc_host=lease.host(1))
+    ls = clock == "lockstep"
+    bs = [make_backend("own", name, emu.endpoints[name], index=i, pc_host=lease.host(1), lockstep=ls)
           for i, name in enumerate(ARMS)]
-    return DualArmController(bs, kin, emulated=True, auto_unlock=True, record=True, stale_after=sc.stale_after)
+    return DualArmController(bs, kin, emulated=True, auto_unlock=True, record=True, stale_after=sc.stale_after,
+                             lockstep=ls, lockstep_start=LOCKSTEP_START if ls else None)
 
 
 def _observe(c: DualArmController, rec: RunRecord) -> None:
@@ -101,18 +124,33 @@ def _run_task(sc: Scenario, emu: EmulatorProcess, c: DualArmController, rec: Run
     rec.commands_from = len(c.commands)
     n_faults = len(c.supervisor.faults)  # type: ignore[union-attr]
     fired = threading.Event()
+    cell_offset = 0.0
+    if rec.lockstep:  # controller time - cell time (the fault schedule's clock), read once
+        st = emu.control.status()
+        cell_offset = st["arms"]["left"]["time"] - st["cycle"] * st["period"]
 
-    def inject() -> None:
+    def inject(t_ctrl: float) -> None:
         rec.injected_at = time.perf_counter()
-        if sc.faults:
-            rec.injected_ids = emu.control.add_faults([dict(f) for f in sc.faults])
+        rec.injected_ctrl = t_ctrl
+        specs = [dict(f) for f in sc.faults]
+        if rec.lockstep:  # a cycle fixed by the trigger, however long this request takes
+            at = round(t_ctrl - cell_offset + INJECT_LEAD, 9)
+            specs = [{**f, "at": at} for f in specs]
+        if specs:
+            rec.injected_ids = emu.control.add_faults(specs)
 
     def hook(cycle: int, t: float) -> None:
+        st = c.sync.latest(0)
+        t_ctrl = st.t_ctrl if st is not None else 0.0
         if cycle == 1:
             rec.run_starts.append(time.perf_counter())
+            rec.run_starts_ctrl.append(t_ctrl)
         if not fired.is_set() and t >= sc.trigger:
             fired.set()
-            threading.Thread(target=inject, daemon=True).start()
+            if rec.lockstep:
+                inject(t_ctrl)  # the cell is at most one cycle on: the faults start at ``at``
+            else:
+                threading.Thread(target=inject, args=(t_ctrl,), daemon=True).start()
 
     c.on_cycle = hook
     rec.t_task_start = time.perf_counter()
@@ -132,17 +170,25 @@ def _run_task(sc: Scenario, emu: EmulatorProcess, c: DualArmController, rec: Run
         c.on_cycle = None
         rec.t_task_end = time.perf_counter()
         rec.faults = list(c.supervisor.faults[n_faults:])  # type: ignore[union-attr]
-    time.sleep(1.0)  # trace beyond the end, for the oracles' windows
+    try:  # trace beyond the end, for the oracles' windows
+        if c.pacer is not None:
+            c.pacer.advance(1.0, "the trace after the task")
+        else:
+            time.sleep(1.0)
+    except Exception as e:  # noqa: BLE001 - a dead cell after a failed task is part of that failure
+        log.info("no trace after the task: %s", e)
     try:
         rec.final_q = c.q()
     except Exception:  # noqa: BLE001
         rec.final_q = None
 
 
-def execute(sc: Scenario, seed: int = 0, record: str | None = None, viz: bool = False) -> RunRecord:
+def execute(sc: Scenario, seed: int = 0, record: str | None = None, viz: bool = False,
+            clock: str | None = None) -> RunRecord:
     """Run ``sc`` and return its record (the emulator is stopped before this returns)."""
+    clock = clock or sc.clock
     lease = SubnetLease.acquire()
-    args = ["--model", sc.model, "--boot", "running", "--clock", sc.clock,
+    args = ["--model", sc.model, "--boot", "running", "--clock", clock,
             "--hosts", f"{lease.host(2)},{lease.host(3)}"]
     if record:
         args += ["--record", record]
@@ -153,8 +199,8 @@ def execute(sc: Scenario, seed: int = 0, record: str | None = None, viz: bool = 
     try:
         emu = start(*args)
         emu.control.set_fault_seed(seed)
-        c = _controller(emu, lease, sc)
-        rec = RunRecord(sc, seed, c, standard_carry(c.kin))
+        c = _controller(emu, lease, sc, clock)
+        rec = RunRecord(sc, seed, c, standard_carry(c.kin), clock)
         _observe(c, rec)
         c.connect()
         _run_task(sc, emu, c, rec)
@@ -189,6 +235,8 @@ def void(rec: RunRecord) -> str | None:
     machine the real-time cell or the loop stalls now and then), or a setup that failed."""
     if rec.injected_at is None:
         return f"faults never injected ({rec.error or 'the carry did not get that far'})"
+    if getattr(rec, "lockstep", False):  # no host timing: a fault before the injection is a finding
+        return None
     early = [f for f in rec.faults if f.news_at < rec.injected_at]
     if early:
         return f"{early[0].arm}: {early[0].kind} ({early[0].detail}) before the injection"
@@ -196,14 +244,15 @@ def void(rec: RunRecord) -> str | None:
 
 
 def run(scenario: Scenario | str, seed: int = 0, record: str | None = None, viz: bool = False,
-        attempts: int = 3) -> dict[str, Any]:
+        attempts: int = 3, clock: str | None = None) -> dict[str, Any]:
     """Run and judge ``scenario``; a void run (see ``void``) is repeated, up to ``attempts``."""
     sc = get(scenario) if isinstance(scenario, str) else scenario
+    clock = clock or sc.clock
     t0 = time.monotonic()
     voided = []
     for _ in range(attempts):
         try:
-            rec = execute(sc, seed, record, viz)
+            rec = execute(sc, seed, record, viz, clock)
         except (HalError, RecoveryError) as e:  # setup (connect, move to the start) failed: nothing injected yet
             voided.append(f"setup: {e}")
             continue
@@ -212,12 +261,14 @@ def run(scenario: Scenario | str, seed: int = 0, record: str | None = None, viz:
             break
         voided.append(why)
     else:
-        return {"scenario": sc.name, "seed": seed, "passed": False, "wall_s": round(time.monotonic() - t0, 2),
+        return {"scenario": sc.name, "seed": seed, "clock": clock, "passed": False,
+                "wall_s": round(time.monotonic() - t0, 2),
                 "oracles": [{"name": "run not void", "ok": False, "figure": "; ".join(voided)}],
                 "error": voided[-1], "faults": [], "recoveries": 0, "voided": voided}
     verdicts = evaluate(rec)
     return {
-        "scenario": sc.name, "seed": seed, "passed": all(v["ok"] for v in verdicts), "voided": voided,
+        "scenario": sc.name, "seed": seed, "clock": clock, "passed": all(v["ok"] for v in verdicts),
+        "voided": voided,
         "wall_s": round(time.monotonic() - t0, 2), "oracles": verdicts, "error": rec.error,
         "faults": [f"{f.arm}:{f.kind} ({f.detail})" for f in rec.faults],
         "recoveries": rec.result.recoveries if rec.result else 0,
@@ -226,7 +277,8 @@ def run(scenario: Scenario | str, seed: int = 0, record: str | None = None, viz:
 
 def format_report(rep: dict[str, Any]) -> str:
     w = max([len(v["name"]) for v in rep["oracles"]] + [6])
-    lines = [f"scenario {rep['scenario']} (seed {rep['seed']}): {'PASS' if rep['passed'] else 'FAIL'} "
+    lines = [f"scenario {rep['scenario']} (seed {rep['seed']}, {rep.get('clock', 'lockstep')} clock): "
+             f"{'PASS' if rep['passed'] else 'FAIL'} "
              f"in {rep['wall_s']:.1f} s; faults seen: {', '.join(rep['faults']) or 'none'}; "
              f"recoveries {rep['recoveries']}"]
     for v in rep.get("voided", []):

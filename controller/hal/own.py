@@ -200,6 +200,11 @@ class OwnBackend:
     def control_link(self) -> bool:
         return self.driver.reverse.linked
 
+    @property
+    def acked(self) -> int:
+        """Lockstep: cycle ends answered (``cycles > acked``: the cell waits for this arm)."""
+        return self._acked
+
     def ack(self) -> None:
         """Lockstep: answer the newest cycle end (once)."""
         if not self.lockstep:

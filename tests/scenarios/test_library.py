@@ -76,7 +76,7 @@ def test_cli_lists_the_library_and_exits_nonzero_on_a_failed_oracle(capsys, monk
     assert main(["scenario", "run", "no_such_scenario"]) == 2
     seen = {}
 
-    def fake_run(sc, seed=0, record=None, viz=False):  # noqa: ANN001, ANN202
+    def fake_run(sc, seed=0, record=None, viz=False, clock=None):  # noqa: ANN001, ANN202
         seen.update(name=sc.name, seed=seed, record=record)
         return {"scenario": sc.name, "seed": seed, "passed": seed == 0, "wall_s": 0.1, "error": None,
                 "faults": [], "recoveries": 0, "oracles": [{"name": "o", "ok": seed == 0, "figure": "f"}]}
