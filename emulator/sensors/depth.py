@@ -25,6 +25,7 @@ geoms are in their own geom group, see models.mjcf).
 from __future__ import annotations
 
 import collections
+import ipaddress
 import math
 import time
 from dataclasses import dataclass, fields
@@ -84,6 +85,9 @@ class DepthSensorSpec:
             raise ValueError(f"noise must be >= 0 m, got {self.noise}")
         if self.shutter not in SHUTTERS:
             raise ValueError(f"shutter is one of {', '.join(SHUTTERS)}, got {self.shutter!r}")
+        if self.host is not None and not _is_loopback(self.host):
+            raise ValueError(f"sensor host {self.host} is not a loopback address; the emulator binds "
+                             "127.0.0.0/8 only")
         if not 1 <= self.port <= 65535:
             raise ValueError(f"port must be in 1..65535, got {self.port}")
 
@@ -122,6 +126,13 @@ class DepthSensorSpec:
             else:
                 kw[k] = float(v)
         return cls(**kw)
+
+
+def _is_loopback(host: str) -> bool:
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
 
 
 def _pair(v, what: str) -> tuple:

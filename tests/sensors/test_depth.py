@@ -160,3 +160,19 @@ def test_a_client_that_does_not_read_loses_whole_frames_and_never_stalls_the_cel
     seqs = [c.seq for c in reader.clouds]
     assert seqs[0] == 0 and seqs[-1] == 89 and len(seqs) < 60 and seqs == sorted(set(seqs))
     fast.close()
+
+
+def test_the_default_sensor_frames_the_region_of_interest():
+    """x in [-0.8, 0.8], y in [-0.6, 0.6], z in [0, 1.2] m: every corner inside the frustum."""
+    from itertools import product
+
+    from models.kinematics import rpy_to_matrix
+
+    s = DepthSensorSpec()
+    corners = np.array(list(product((-0.8, 0.8), (-0.6, 0.6), (0.0, 1.2)))) - np.array(s.pos)
+    local = corners @ rpy_to_matrix(*s.rpy)  # into the sensor frame
+    assert np.all(local[:, 0] > s.range_min) and np.all(np.linalg.norm(local, axis=1) < s.range_max)
+    assert np.all(np.degrees(np.abs(np.arctan2(local[:, 1], local[:, 0]))) < s.hfov / 2)
+    assert np.all(np.degrees(np.abs(np.arctan2(local[:, 2], local[:, 0]))) < s.vfov / 2)
+    with pytest.raises(ValueError, match="loopback"):
+        DepthSensorSpec(host="192.0.2.1")
