@@ -5,6 +5,8 @@
     pc_host: 127.0.0.1        # the PC as the robots see it (reverse sockets)
     reverse_port: 50001       # own backend: 4 ports per arm from here (left 50001-50004, right 50005-50008)
     clock: realtime           # realtime | lockstep (emulated cells only)
+    execution: stream         # stream (a servo target per cycle) | forward (the robots interpolate the
+                              # planned trajectory themselves: backend own, clock realtime)
     emulated: false           # true: the arms are urhil emulators
     auto_unlock: false        # unlock protective stops without asking (emulated cells only)
     arms:
@@ -12,6 +14,8 @@
       - {name: right, host: 127.0.0.3, base_xyz: [0.5, 0, 0]}
 
 Real arms: ``auto_unlock`` and ``clock: lockstep`` are refused unless ``emulated: true``.
+``execution: forward`` needs the own backend (the urhil robot program's trajectory channel) and
+the real-time clock.
 """
 
 from __future__ import annotations
@@ -43,6 +47,7 @@ class ControllerConfig:
     clock: str = "realtime"
     emulated: bool = False
     auto_unlock: bool = False
+    execution: str = "stream"
     extra: dict = field(default_factory=dict)
 
     @property
@@ -50,7 +55,7 @@ class ControllerConfig:
         return CellDescription(tuple(ArmMount(a.name, a.model, a.base_xyz, a.base_rpy) for a in self.arms))
 
 
-KEYS = {"model", "backend", "pc_host", "reverse_port", "clock", "emulated", "auto_unlock", "arms"}
+KEYS = {"model", "backend", "pc_host", "reverse_port", "clock", "emulated", "auto_unlock", "execution", "arms"}
 
 
 def from_dict(d: dict) -> ControllerConfig:
@@ -76,11 +81,17 @@ def from_dict(d: dict) -> ControllerConfig:
         arms.append(ArmEntry(str(a.get("name", ("left", "right")[i])), str(a["host"]), m, xyz, rpy))  # type: ignore[arg-type]
     cfg = ControllerConfig(tuple(arms), str(d.get("backend", "own")), str(d.get("pc_host", "127.0.0.1")),
                            int(d.get("reverse_port", 50001)), str(d.get("clock", "realtime")),
-                           bool(d.get("emulated", False)), bool(d.get("auto_unlock", False)))
+                           bool(d.get("emulated", False)), bool(d.get("auto_unlock", False)),
+                           str(d.get("execution", "stream")))
     if cfg.backend not in ("own", "ur_rtde"):
         raise ConfigError(f"backend must be own or ur_rtde, got {cfg.backend!r}")
     if cfg.clock not in ("realtime", "lockstep"):
         raise ConfigError(f"clock must be realtime or lockstep, got {cfg.clock!r}")
+    if cfg.execution not in ("stream", "forward"):
+        raise ConfigError(f"execution must be stream or forward, got {cfg.execution!r}")
+    if cfg.execution == "forward" and (cfg.backend != "own" or cfg.clock != "realtime"):
+        raise ConfigError("execution: forward needs backend: own (the urhil robot program's trajectory channel) "
+                          "and clock: realtime")
     if cfg.clock == "lockstep" and not cfg.emulated:
         raise ConfigError("clock: lockstep exists on emulated cells only (set emulated: true)")
     if cfg.auto_unlock and not cfg.emulated:
@@ -108,4 +119,4 @@ def build_controller(cfg: ControllerConfig, confirm=None, **kw):  # noqa: ANN001
     bs = [make_backend(cfg.backend, a.name, a.host, index=i, pc_host=cfg.pc_host, reverse_base=cfg.reverse_port,
                        lockstep=lockstep) for i, a in enumerate(cfg.arms)]
     return DualArmController(bs, CellKinematics(cfg.cell), lockstep=lockstep, auto_unlock=cfg.auto_unlock,
-                             emulated=cfg.emulated, confirm=confirm, **kw)
+                             emulated=cfg.emulated, confirm=confirm, execution=cfg.execution, **kw)

@@ -14,6 +14,8 @@ cell advances one cycle per loop iteration and a run depends on controller times
 The loop acts on *cycle ends* there (a state, or the cell's tick for a state a fault held or
 lost: no command that cycle, as in real time); planning reads the cycle in hand; recovery
 steps the held cell itself (controller.lockstep), so faults and recoveries replay too.
+With ``execution="forward"`` (per controller, or set before a run) the arms get the whole
+trajectory and interpolate it themselves; the loop only supervises (controller.forward).
 
 Carry with recovery: ``carry()`` plans the carry (controller.motion.carry_trajectory) from
 the measured joints, runs it; after a fault the supervisor recovers the cell, the right arm is
@@ -27,6 +29,7 @@ import logging
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -58,6 +61,7 @@ log = logging.getLogger(__name__)
 SETTLE_CYCLES = 10  # cycles of the final target after a trajectory's end
 REL_TOL = (1e-4, 1e-3)  # m, rad: the relative pose is re-established beyond this
 REL_PLAN_TOL = 2e-3  # m / rad: a measured start this close to the relative pose is planned from
+EXECUTIONS = ("stream", "forward")  # one servo target per cycle | the robots interpolate (controller.forward)
 
 
 class CycleGuard(CommandGuard):
@@ -94,6 +98,7 @@ class RunResult:
     cost_ns: list[int] = field(default_factory=list)  # per-cycle loop cost (compute + send)
     skew: list[float] = field(default_factory=list)  # pair skew (controller-time spread) per cycle
     label: str = "run"  # "carry", "regrasp", "move"
+    forward: Any = None  # execution forward: controller.forward.ForwardResult
 
 
 @dataclass
@@ -108,9 +113,13 @@ class DualArmController:
     def __init__(self, backends: Sequence[ArmBackend], kin: CellKinematics, limits: JointLimits | None = None, *,
                  lockstep: bool = False, tcps: Sequence[Tcp] = (None, None), auto_unlock: bool = False,
                  emulated: bool = False, confirm: Confirm | None = None, stale_after: float | None = None,
-                 record: bool = False, lockstep_start: float | None = None) -> None:
+                 record: bool = False, lockstep_start: float | None = None, execution: str = "stream") -> None:
         if len(backends) != 2:
             raise ValueError("the dual-arm controller takes two arms")
+        if execution not in EXECUTIONS:
+            raise ValueError(f"execution must be one of {EXECUTIONS}, got {execution!r}")
+        self.execution = execution  # per run: set it before the run (controller.forward for "forward")
+        self.forward_tol: float | None = None  # forward: waypoint tolerance, rad (None: the default)
         self.backends = list(backends)
         self.kin = kin
         self.limits = limits if limits is not None else JointLimits.for_cell(kin.cell)
@@ -193,11 +202,16 @@ class DualArmController:
     # -- the loop -----------------------------------------------------------------------------------
 
     def run(self, traj: Trajectory) -> RunResult:
-        """Stream ``traj`` (12 joints) to both arms under supervision; stops at the first fault."""
+        """Stream ``traj`` (12 joints) to both arms under supervision (or forward it: ``execution``);
+        stops at the first fault."""
         sup = self.supervisor
         assert sup is not None, "connect() first"
         sync, bs, dt = self.sync, self.backends, self.period
         self._lockstep_hold()
+        if self.execution == "forward":
+            from controller.forward import run_forward
+
+            return run_forward(self, traj)  # type: ignore[arg-type]
         return self._loop(traj, sup, sync, bs, dt)
 
     def _lockstep_hold(self) -> None:
