@@ -11,9 +11,10 @@ both arms get the same trajectory instant, and on a cell whose arms run in the s
 cycle they apply it in the same cycle, so the carry keeps the TCPs' relative pose. Lockstep:
 the loop answers both arms' states (``ack``) after writing that cycle's commands, so the
 cell advances one cycle per loop iteration and a run depends on controller timestamps only.
-The loop acts on *cycle ends* there (a state, or the cell's tick for a state a fault held or
-lost: no command that cycle, as in real time); planning reads the cycle in hand; recovery
-steps the held cell itself (controller.lockstep), so faults and recoveries replay too.
+The loop acts on *cycle ends* there (a state, or the cell's tick when a fault held or lost
+it) and commands when every arm has a new state, as in real time; plans read the cycle in
+hand; recovery steps the held cell itself (controller.lockstep), so faults and recoveries
+replay too.
 With ``execution="forward"`` (per controller, or set before a run) the arms get the whole
 trajectory and interpolate it themselves; the loop only supervises (controller.forward).
 
@@ -275,11 +276,10 @@ class DualArmController:
                 res.fault = sup.stop_all(fault)
                 return res
             sts = [sync.latest(0), sync.latest(1)]
-            if self.lockstep and not all(b.cycle_state for b in bs):  # type: ignore[attr-defined]
-                for b in bs:  # a state held or lost by a fault: no command this cycle
-                    b.ack()
-                continue
-            if not self.lockstep and any(s is None or s.seq <= k for s, k in zip(sts, seen, strict=True)):
+            if any(s is None or s.seq <= k for s, k in zip(sts, seen, strict=True)):
+                if self.lockstep:  # an arm without a new state (a fault held or lost it): no command
+                    for b in bs:
+                        b.ack()
                 continue
             c0 = time.perf_counter_ns()
             seen = [s.seq for s in sts]  # type: ignore[union-attr]

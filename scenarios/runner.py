@@ -34,7 +34,7 @@ from urhil.pytest_plugin.process import EmulatorProcess, SubnetLease, start
 
 log = logging.getLogger(__name__)
 ARMS = ("left", "right")
-LOCKSTEP_START = 70.0  # s controller time of the first run (lockstep): setup ends well before it
+LOCKSTEP_START = 63.0  # s controller time of the first run (lockstep): setup ends near 61 s (boot at 60 s)
 INJECT_LEAD = 0.04  # s of cell time from the trigger cycle to the injection (lockstep, >= 2 cycles)
 
 
