@@ -21,8 +21,14 @@ trajectory changed, at most every check_period):
   local fails, global allowed, conflict beyond the travel
     until t_now + global_lead, global detour found           -> plan "global", splice at t_now + global_lead
   otherwise (no detour, or a conflict too close)             -> plan "blocked": stop along the path
-A plan the loop drops as late doubles the lead (up to 1 s); each plan in time lets it decay
-back by 10 % towards `lead`.
+The lead: a plan the loop drops as late doubles it (up to 1 s); each check after it lets it
+decay by 10 %, down to the larger of `lead` and (worker thread running) twice the running mean
+of a local plan's compute time.
+
+The GIL: the worker is Python, so it shares the interpreter with the loop. It releases the GIL
+between configurations, candidates and map stages (time.sleep(0)), and while it runs the switch
+interval is 1 ms (MonitorConfig.switch_interval), so a long C call of the worker delays the loop
+by at most about that (bench/obstacle.py measures the loop's wake-up lateness with and without).
 
 A stop and what follows it (waiting for the obstacle to go, replanning from rest) is the loop's
 business; the monitor keeps checking whatever trajectory it is handed.
@@ -32,6 +38,7 @@ from __future__ import annotations
 
 import bisect
 import math
+import sys
 import threading
 import time
 from collections import deque
@@ -76,6 +83,10 @@ class MonitorConfig:
     min_points: int = 1
     self_margin: float = SELF_MARGIN
     history: int = 4096  # joint states kept for the self-filter (8 s at 2 ms)
+    # While the worker runs: the interpreter's GIL switch interval (s; None: leave it). A loop
+    # thread waiting for the GIL gets it after at most this long from a worker inside a long
+    # C call (IK stepping, TOPP-RA); the worker also releases it between configurations.
+    switch_interval: float | None = 0.001
 
 
 @dataclass(frozen=True, eq=False)
@@ -108,6 +119,10 @@ class MonitorStatus:
     check_s: list[float] = field(default_factory=list)  # per check (replanning included)
 
 
+def _yield_gil() -> None:
+    time.sleep(0)  # releases the GIL: a waiting control loop runs now
+
+
 class ObstacleMonitor:
     def __init__(self, cell: CellDescription, limits: JointLimits, tcps: Sequence[Tcp] = (None, None),
                  config: MonitorConfig | None = None) -> None:
@@ -134,8 +149,10 @@ class ObstacleMonitor:
         self._checked_map: MapSnapshot | None = None
         self._last_check = -math.inf
         self._late_seen = 0
+        self._plan_s: float | None = None  # running mean of a local plan's compute time
         # Loop-only state.
         self._taken = 0
+        self._switch: float | None = None
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -176,6 +193,10 @@ class ObstacleMonitor:
 
     def start(self) -> ObstacleMonitor:
         if self._thread is None:
+            if self.cfg.switch_interval is not None:
+                self._switch = sys.getswitchinterval()
+                sys.setswitchinterval(self.cfg.switch_interval)
+            self.replanner.pause = _yield_gil
             self._thread = threading.Thread(target=self._run, name="obstacle-monitor", daemon=True)
             self._thread.start()
         return self
@@ -186,6 +207,9 @@ class ObstacleMonitor:
         if self._thread is not None:
             self._thread.join(timeout)
             self._thread = None
+            if self._switch is not None:
+                sys.setswitchinterval(self._switch)
+                self._switch = None
 
     def __enter__(self) -> ObstacleMonitor:
         return self.start()
@@ -224,7 +248,10 @@ class ObstacleMonitor:
         cloud = self._cloud
         if cloud is not None and cloud.seq != self._mapped:
             t0 = time.perf_counter()
-            self.map.insert(cloud.points, cloud.t, self.q_at(cloud.t))
+            q = self.q_at(cloud.t)
+            _yield_gil()
+            self.map.insert(cloud.points, cloud.t, q)
+            _yield_gil()
             self._mapped = cloud.seq
             self.status.map_s.append(time.perf_counter() - t0)
             self.status.map = self.map.snapshot
@@ -259,9 +286,12 @@ class ObstacleMonitor:
         if t_s >= job.traj.duration:
             return None
         plan = self.replanner.local(snap, job.traj, t_s, job.rel)
+        if plan is not None and plan.kind == "local" and self._thread is not None:  # real time: the loop
+            # moves on while the worker plans (synchronous step() calls: it waits)
+            self._plan_s = plan.compute_s if self._plan_s is None else 0.7 * self._plan_s + 0.3 * plan.compute_s
+        # Back towards `lead` after a late plan, but never below twice what a local plan takes here.
+        self.lead = max(self.cfg.lead, 2.0 * (self._plan_s or 0.0), 0.9 * self.lead)
         if plan is None or plan.kind != "blocked":
-            if plan is not None:
-                self.lead = max(self.cfg.lead, 0.9 * self.lead)
             return plan
         t_g = job.t_now + max(self.cfg.global_lead, self.lead)
         if self.cfg.use_global and plan.conflict is not None and plan.conflict[0] > 0.0 and t_g < job.traj.duration:

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -147,6 +147,10 @@ def _pose_at(tail: Tail, s: float) -> Array:
     return t
 
 
+def _nothing() -> None:
+    pass
+
+
 def sample_many(traj: Trajectory, ts: Array) -> tuple[Array, Array, Array]:
     if hasattr(traj, "sample_many"):
         return traj.sample_many(ts)  # type: ignore[no-any-return]
@@ -165,6 +169,9 @@ class Replanner:
         self.tcps = tuple(tcps)
         self.cfg = config or ReplanConfig()
         self._cap = tcp_speed_cap(kin, self.cfg.tcp_speed, self.tcps) if self.cfg.tcp_speed > 0 else None
+        # Called between configurations and candidates: the monitor's worker sets it to release
+        # the GIL (time.sleep(0)), so a control loop in the same process gets it within ~0.1 ms.
+        self.pause: Callable[[], None] = _nothing
 
     # --- the path still to go ------------------------------------------------------------------
 
@@ -203,7 +210,10 @@ class Replanner:
         if snap.empty:
             return None
         idx = self._check_index(tail.sigma)
-        bad = np.array([self.query.any_conflict(snap, tail.knots[i], self.cfg.margin) for i in idx])
+        bad = np.zeros(len(idx), dtype=bool)
+        for k, i in enumerate(idx):
+            bad[k] = self.query.any_conflict(snap, tail.knots[i], self.cfg.margin)
+            self.pause()
         if not bad.any():
             return None
         first, last = int(np.argmax(bad)), len(bad) - 1 - int(np.argmax(bad[::-1]))
@@ -217,6 +227,7 @@ class Replanner:
         for i in [*range(0, len(waypoints), stride), len(waypoints) - 1]:
             if self.query.any_conflict(snap, waypoints[i], self.cfg.margin):
                 return False
+            self.pause()
         return True
 
     # --- one detour ------------------------------------------------------------------------------
@@ -272,6 +283,7 @@ class Replanner:
     def build(self, snap: MapSnapshot, tail: Tail, d: Detour, c0: float, c1: float,
               rel: Array | None) -> Array | None:
         """Joint waypoints of a clear detour (None: IK fails, a jump, or not clear)."""
+        self.pause()
         try:
             up, down = self.ramps(tail, c0, c1, d.ramp)
             targets = self.detour_poses(tail, d, up, down)
@@ -286,6 +298,7 @@ class Replanner:
         return cp.waypoints
 
     def time(self, tail: Tail, waypoints: Array) -> JointTrajectory | None:
+        self.pause()
         try:
             return retime_from(tail.q_s, tail.qd_s, waypoints, self.limits, sd_max=self._cap,
                                arms=self.kin.cell.arm_names)

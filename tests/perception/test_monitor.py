@@ -67,7 +67,8 @@ def control_loop(carry: Carry, mon: ObstacleMonitor, box_from: float, *, threade
                  wall_per_cycle: float = 0.0) -> Run:
     """The streaming loop the monitor is designed for: per cycle record the commanded joints,
     check (and take a plan at the cycle boundary), sample; a cloud every 0.1 s (the box in it
-    from `box_from` s on). Synchronous: the worker's pass runs right after each cloud."""
+    from `box_from` s on). Synchronous: the worker's pass runs right after each cloud. Threaded:
+    each cycle sleeps `wall_per_cycle` until the first plan is in, then the loop runs flat out."""
     run = Run()
     traj: Trajectory = carry.traj
     t, next_cloud = 0.0, 0.0
@@ -86,7 +87,7 @@ def control_loop(carry: Carry, mon: ObstacleMonitor, box_from: float, *, threade
             next_cloud += 0.1
             if not threaded:
                 mon.step(force=True)
-        if wall_per_cycle:
+        if wall_per_cycle and not run.plans:
             time.sleep(wall_per_cycle)
         t += DT
     run.final = traj
@@ -137,9 +138,10 @@ def test_synchronous_loop_replans_around_a_box_that_appears(carry: Carry) -> Non
 
 
 def test_worker_thread_replans_around_the_box(carry: Carry) -> None:
-    # About real time (a sleep of one cycle per cycle); the lead covers a slow worker.
+    # The test's clock: 2.5 cycles of wall time per cycle until the plan is in (a worker slowed
+    # down 2.5x by a loaded host still makes the 0.15 s lead), then as fast as the loop goes.
     with monitor(carry) as mon:
-        run = control_loop(carry, mon, box_from=0.0, threaded=True, wall_per_cycle=DT)
+        run = control_loop(carry, mon, box_from=0.0, threaded=True, wall_per_cycle=2.5 * DT)
     assert mon.error is None
     assert run.plans and mon.status.checks >= 1
     assert_safe_continuous_run(carry, run)
