@@ -40,9 +40,13 @@ HELD = HeldObject(0.03)
 DT = 0.008
 
 
-def clouds(kin: CellKinematics, geo: ArmGeometry, q: np.ndarray, w: int, h: int) -> np.ndarray:
+def scene_cloud(kin: CellKinematics, w: int, h: int) -> np.ndarray:
     cam = Camera(width=w, height=h)
-    scene = cam.capture([*cell_surfaces(kin.cell), ROOM_FLOOR, BOX], noise=0.002, rng=np.random.default_rng(1))
+    return cam.capture([*cell_surfaces(kin.cell), ROOM_FLOOR, BOX], noise=0.002, rng=np.random.default_rng(1))
+
+
+def with_arms(scene: np.ndarray, geo: ArmGeometry, q: np.ndarray) -> np.ndarray:
+    """The scene plus the arms' own surface points at q (what the self-filter removes)."""
     return np.concatenate([scene, capsule_points(geo.place(q), geo.radii, 300)])
 
 
@@ -72,7 +76,7 @@ def main() -> None:
     # --- map update per cloud ---------------------------------------------------------------------
     snap = None
     for w, h in ((160, 120), (320, 240)):
-        pts = clouds(kin, geo, q0, w, h)
+        pts = with_arms(scene_cloud(kin, w, h), geo, q0)
         m = OccupancyMap(self_filter=SelfFilter(ArmGeometry(kin, HELD)))
         snap = m.insert(pts, 0.0, q0)
         ts = timed(lambda: m.insert(pts, 0.0, q0), 60)  # noqa: B023
@@ -110,7 +114,7 @@ def main() -> None:
     print(f"  outcomes {kinds}; global / local median {np.median(glob) / np.median(local):.0f}x")
 
     # --- the whole pipeline at 10 Hz, real time -------------------------------------------------------
-    cloud320 = clouds(kin, geo, q0, 320, 240)
+    scene320 = scene_cloud(kin, 320, 240)
     for with_worker in (False, True, False, True):  # interleaved: the host's load drifts
         mon = ObstacleMonitor(kin.cell, limits, config=MonitorConfig(held=HELD))
         if with_worker:
@@ -119,23 +123,24 @@ def main() -> None:
             cpu0 = time.clock_gettime(clock)
         call, late, stops = [], [], 0
         running = traj
-        t, next_cloud = 0.0, 0.0
+        t, next_cloud, t_ctrl = 0.0, 0.0, 60.0  # trajectory time restarts; controller time does not
         wall0 = time.perf_counter()
         deadline = wall0
         while time.perf_counter() - wall0 < args.seconds:
             c0 = time.perf_counter()
             q = running.sample(t)[0]
-            mon.record(60.0 + t, q)
+            mon.record(t_ctrl, q)
             plan = mon.check(running, t, task.rel)
             if plan is not None and plan.tail is not None:
                 running = plan.spliced(running)
             elif plan is not None:  # blocked: a real loop stops along the path; here: start over
                 running, t, next_cloud, stops = traj, 0.0, 0.0, stops + 1
-            if t >= next_cloud:
-                mon.update(cloud320, 60.0 + t)
-                next_cloud += 0.1
             call.append(time.perf_counter() - c0)
+            if t >= next_cloud:  # the sensor (not timed as the loop's): the arms where they are now
+                mon.update(with_arms(scene320, geo, q), t_ctrl)
+                next_cloud += 0.1
             t += DT
+            t_ctrl += DT
             if t > running.duration:  # the carry again from its start: a steady load
                 running, t, next_cloud = traj, 0.0, 0.0
             deadline += DT

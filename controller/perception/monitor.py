@@ -25,6 +25,17 @@ The lead: a plan the loop drops as late doubles it (up to 1 s); each check after
 decay by 10 %, down to the larger of `lead` and (worker thread running) twice the running mean
 of a local plan's compute time.
 
+Wiring into a streaming loop (controller/dual.py, per cycle, after the supervisor and before
+sampling the trajectory at t, the trajectory time of the cycle being commanded):
+    mon.record(t_ctrl_of_left_state, q_measured_both_arms)
+    plan = mon.check(traj, t, rel)
+    if plan is not None and plan.tail is not None:   # a detour: switch at a cycle boundary
+        traj = plan.spliced(traj); end = traj.duration + SETTLE_CYCLES * dt
+    elif plan is not None:                           # blocked: stop along the path, replan later
+        ...
+and the cloud client calls mon.update(points, t_ctrl) from its own thread. In lockstep, call
+mon.step() right after check() instead of start(): the run stays repeatable.
+
 The GIL: the worker is Python, so it shares the interpreter with the loop. It releases the GIL
 between configurations, candidates and map stages (time.sleep(0)), and while it runs the switch
 interval is 1 ms (MonitorConfig.switch_interval), so a long C call of the worker delays the loop
@@ -150,6 +161,7 @@ class ObstacleMonitor:
         self._last_check = -math.inf
         self._late_seen = 0
         self._plan_s: float | None = None  # running mean of a local plan's compute time
+        self._plans_timed = 0
         # Loop-only state.
         self._taken = 0
         self._switch: float | None = None
@@ -161,8 +173,12 @@ class ObstacleMonitor:
     # --- the loop's side: never blocks ---------------------------------------------------------
 
     def record(self, t_ctrl: float, q: Array) -> None:
-        """The arms' joints at controller time t_ctrl (every cycle): the self-filter's history."""
-        self._history.append((float(t_ctrl), np.array(q, dtype=float)))
+        """The arms' joints at controller time t_ctrl (every cycle): the self-filter's history.
+        Time going backwards (a controller restarted) starts a new history."""
+        h = self._history
+        if h and t_ctrl < h[-1][0]:
+            h.clear()
+        h.append((float(t_ctrl), np.array(q, dtype=float)))
 
     def update(self, points: Array, t_ctrl: float) -> None:
         """The newest cloud ((N, 3) world points taken at controller time t_ctrl)."""
@@ -287,8 +303,11 @@ class ObstacleMonitor:
             return None
         plan = self.replanner.local(snap, job.traj, t_s, job.rel)
         if plan is not None and plan.kind == "local" and self._thread is not None:  # real time: the loop
-            # moves on while the worker plans (synchronous step() calls: it waits)
-            self._plan_s = plan.compute_s if self._plan_s is None else 0.7 * self._plan_s + 0.3 * plan.compute_s
+            # moves on while the worker plans (synchronous step() calls: it waits). The first plan
+            # (cold caches, lazy imports) does not count.
+            if self._plans_timed:
+                self._plan_s = plan.compute_s if self._plan_s is None else 0.7 * self._plan_s + 0.3 * plan.compute_s
+            self._plans_timed += 1
         # Back towards `lead` after a late plan, but never below twice what a local plan takes here.
         self.lead = max(self.cfg.lead, 2.0 * (self._plan_s or 0.0), 0.9 * self.lead)
         if plan is None or plan.kind != "blocked":
