@@ -126,6 +126,8 @@ def test_self_filter_uses_the_joints_at_the_clouds_time(carry: Carry) -> None:
     mon.update(pts, T0 + 5.0)  # after the history: the newest joints are used, and it is counted
     mon.step(force=True)
     assert mon.status.stale_q == 1
+    mon.record(T0 - 1.0, q_then)  # controller time went backwards (a restart): a new history
+    assert np.array_equal(mon.q_at(T0 + 0.9), q_then)
 
 
 def test_synchronous_loop_replans_around_a_box_that_appears(carry: Carry) -> None:
