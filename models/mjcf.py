@@ -167,6 +167,12 @@ def _capsules(p: RobotParams) -> tuple[tuple[tuple[float, ...], float], ...]:
 _CAPSULE_LINK = (0, 1, 1, 1, 2, 3, 4, 5)  # index into link_names for each capsule above
 
 
+def collision_capsules(p: RobotParams) -> tuple[tuple[str, tuple[float, ...], float], ...]:
+    """The physics' collision capsules as (link name, fromto in the link frame, radius): the one
+    source the controller's obstacle geometry reads too."""
+    return tuple((p.link_names[_CAPSULE_LINK[k]], fromto, r) for k, (fromto, r) in enumerate(_capsules(p)))
+
+
 def _arm_xml(params: RobotParams, p: str, xyz: Sequence[float], rpy: Sequence[float],
              out: list[str], contact: list[str]) -> None:
     out.append(f'<body name="{p}base_link" pos="{_v(xyz)}" quat="{_v(rpy_to_quat(rpy))}">')

@@ -22,7 +22,7 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from controller.kinematics import CellKinematics
-from models.mjcf import _CAPSULE_LINK, _capsules  # the physics' capsule figures (one source of truth)
+from models.mjcf import collision_capsules  # the physics' capsule figures (one source of truth)
 from models.params import get_params
 
 Array = NDArray[np.float64]
@@ -69,8 +69,7 @@ class ArmGeometry:
             h = BASE_HEIGHT_SHARE * p.dh_d[0]
             caps.append(Capsule(f"{a.name}_base", a.index, inertia, np.zeros(3), np.array([0.0, 0.0, h]),
                                 BASE_RADIUS))
-            for k, ((x0, y0, z0, x1, y1, z1), r) in enumerate(_capsules(p)):
-                link = p.link_names[_CAPSULE_LINK[k]]
+            for k, (link, (x0, y0, z0, x1, y1, z1), r) in enumerate(collision_capsules(p)):
                 caps.append(Capsule(f"{a.name}_{link}_c{k}", a.index, model.getFrameId(prefix + link),
                                     np.array([x0, y0, z0]), np.array([x1, y1, z1]), r))
         self.arm_capsules: tuple[Capsule, ...] = tuple(caps)
