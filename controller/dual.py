@@ -22,6 +22,15 @@ Carry with recovery: ``carry()`` plans the carry (controller.motion.carry_trajec
 the measured joints, runs it; after a fault the supervisor recovers the cell, the right arm is
 brought back to its relative pose if the stop broke it, and the rest of the path is re-planned
 from where the arms are; this repeats until the goal is reached (or ``max_recoveries``).
+
+Obstacles (optional, ``obstacles``: a controller.perception ObstacleMonitor, ``clouds``: its
+CloudFeed): every cycle of a carry the loop hands the monitor the running trajectory and acts on
+its plans (controller.perception.hooks): a detour is spliced in without a jump, "blocked" stops
+the arms along the path and ends the run with ``RunResult.blocked``; the carry then waits (on
+controller time) until a plan from rest is clear or has a detour, and goes on. Before each carry
+run the plan from rest is checked the same way. Joint moves are not checked. Real time: the
+monitor's worker thread plans; lockstep: the loop runs its pass each cycle and takes clouds at
+defined cycles (controller.perception.feed), so a run replays. Not with ``execution="forward"``.
 """
 
 from __future__ import annotations
@@ -53,6 +62,7 @@ from controller.motion import (
 from controller.motion.cartesian import DEFAULT_TCP_SPEED
 from controller.motion.trajectory import Trajectory
 from controller.lockstep import Pacer
+from controller.motion.splice import SplicedTrajectory
 from controller.state import StateSync
 from controller.supervisor import Confirm, Fault, Supervisor
 
@@ -63,6 +73,9 @@ SETTLE_CYCLES = 10  # cycles of the final target after a trajectory's end
 REL_TOL = (1e-4, 1e-3)  # m, rad: the relative pose is re-established beyond this
 REL_PLAN_TOL = 2e-3  # m / rad: a measured start this close to the relative pose is planned from
 EXECUTIONS = ("stream", "forward")  # one servo target per cycle | the robots interpolate (controller.forward)
+OBSTACLES_FORWARD = ("obstacle replanning needs execution stream: a forwarded trajectory runs on the robots "
+                     "and cannot be spliced or stopped along its path mid-run")
+CLEAR_STEP = 0.1  # controller s between checks of a blocked path (one cloud at 10 Hz)
 
 
 class CycleGuard(CommandGuard):
@@ -100,6 +113,10 @@ class RunResult:
     skew: list[float] = field(default_factory=list)  # pair skew (controller-time spread) per cycle
     label: str = "run"  # "carry", "regrasp", "move"
     forward: Any = None  # execution forward: controller.forward.ForwardResult
+    blocked: Any = None  # obstacles: the plan (controller.perception.replan.Plan) that stopped the run
+    t_blocked: float = 0.0  # obstacles: trajectory time the stop along the path began
+    detours: list = field(default_factory=list)  # obstacles: plans spliced in during the run
+    taken: list = field(default_factory=list)  # obstacles: (kind, t_job, t_taken, t_splice, wall s) per plan
 
 
 @dataclass
@@ -108,17 +125,25 @@ class CarryResult:
     runs: list[RunResult]
     faults: list[Fault]
     recoveries: int
+    obstacle_stops: int = 0  # runs stopped along the path for an obstacle
+    reason: str = ""  # why a carry that did not complete gave up (obstacles)
 
 
 class DualArmController:
     def __init__(self, backends: Sequence[ArmBackend], kin: CellKinematics, limits: JointLimits | None = None, *,
                  lockstep: bool = False, tcps: Sequence[Tcp] = (None, None), auto_unlock: bool = False,
                  emulated: bool = False, confirm: Confirm | None = None, stale_after: float | None = None,
-                 record: bool = False, lockstep_start: float | None = None, execution: str = "stream") -> None:
+                 record: bool = False, lockstep_start: float | None = None, execution: str = "stream",
+                 obstacles: Any = None, clouds: Any = None, obstacle_wait: float = 30.0) -> None:
         if len(backends) != 2:
             raise ValueError("the dual-arm controller takes two arms")
         if execution not in EXECUTIONS:
             raise ValueError(f"execution must be one of {EXECUTIONS}, got {execution!r}")
+        if obstacles is not None and execution == "forward":
+            raise ValueError(OBSTACLES_FORWARD)
+        self.obstacles = obstacles  # controller.perception.monitor.ObstacleMonitor
+        self.clouds = clouds  # controller.perception.feed.CloudFeed feeding it
+        self.obstacle_wait = obstacle_wait  # controller s a carry waits for a blocked path to clear
         self.execution = execution  # per run: set it before the run (controller.forward for "forward")
         self.forward_tol: float | None = None  # forward: waypoint tolerance, rad (None: the default)
         self.backends = list(backends)
@@ -150,6 +175,10 @@ class DualArmController:
         return self.backends[0].period
 
     def connect(self, power_up: bool = True, timeout: float = 30.0) -> None:
+        if self.clouds is not None:  # first: the feed learns the sensor's grid during the setup
+            self.clouds.start()
+        if self.obstacles is not None and not self.lockstep:
+            self.obstacles.start()
         for b in self.backends:
             b.connect()
         periods = [b.period for b in self.backends]
@@ -174,11 +203,17 @@ class DualArmController:
 
     def close(self) -> None:
         self._hold_clock(False)
-        for b in self.backends:
-            try:
-                b.stop_control()
-            finally:
-                b.close()
+        try:
+            for b in self.backends:
+                try:
+                    b.stop_control()
+                finally:
+                    b.close()
+        finally:
+            if self.obstacles is not None:
+                self.obstacles.stop()
+            if self.clouds is not None:
+                self.clouds.stop()
 
     def __enter__(self) -> DualArmController:
         return self
@@ -202,18 +237,21 @@ class DualArmController:
 
     # -- the loop -----------------------------------------------------------------------------------
 
-    def run(self, traj: Trajectory) -> RunResult:
+    def run(self, traj: Trajectory, rel: Array | None = None) -> RunResult:
         """Stream ``traj`` (12 joints) to both arms under supervision (or forward it: ``execution``);
-        stops at the first fault."""
+        stops at the first fault. ``rel``: a carry's relative pose (obstacles: the run is checked
+        and detoured, the right TCP kept at T_left @ rel)."""
         sup = self.supervisor
         assert sup is not None, "connect() first"
         sync, bs, dt = self.sync, self.backends, self.period
         self._lockstep_hold()
         if self.execution == "forward":
+            if self.obstacles is not None:
+                raise HalError(OBSTACLES_FORWARD)
             from controller.forward import run_forward
 
             return run_forward(self, traj)  # type: ignore[arg-type]
-        return self._loop(traj, sup, sync, bs, dt)
+        return self._loop(traj, sup, sync, bs, dt, rel)
 
     def _lockstep_hold(self) -> None:
         """Lockstep: hold the clock before reading the state a plan starts from (the cycle in hand)."""
@@ -252,7 +290,8 @@ class DualArmController:
             self._hold_seen = [s.seq if (s := self.sync.latest(i)) else 0 for i in range(2)]
 
     def _loop(self, traj: Trajectory, sup: Supervisor, sync: StateSync, bs: list[ArmBackend],
-              dt: float) -> RunResult:
+              dt: float, rel: Array | None = None) -> RunResult:
+        hooks = self._obstacle_hooks(rel)
         guards = [CycleGuard(self.limits.slice(slice(6 * i, 6 * i + 6)), dt) for i in range(2)]
         q0 = self.q()
         for i, g in enumerate(guards):
@@ -261,6 +300,7 @@ class DualArmController:
         seen = list(self._hold_seen) if self.lockstep else [0, 0]
         updates = sync.updates
         t0: float | None = None
+        t_prev = 0.0
         end = traj.duration + SETTLE_CYCLES * dt
         wait = dt if not self.lockstep else 0.05
         while True:
@@ -289,9 +329,22 @@ class DualArmController:
                     sync.align_lockstep()
                 t0 = ref
                 res.t_ctrl_start = ref
-            t = ref - t0 + dt
-            k = round((t - res.t_end) / dt) if res.cycles else 1
+                t_prev = ref - dt
+            # Trajectory time runs at the slower arm's speed (slider x scaling), one time axis for
+            # both, so a slowed arm's servo keeps up and the relative pose holds. The rate follows
+            # the reported speed at once, as the arm itself slows at once: a ramp of even 40 ms
+            # let a 20 % slider open a 3.6 mm gap (1.7 mm without). k: controller cycles since
+            # the last command (the guard's step bound spans them).
+            k = max(1, round((ref - t_prev) / dt))
+            t_prev = ref
+            rate = min(max(0.0, min(s.speed for s in sts)), 1.0)  # type: ignore[union-attr]
+            t = (res.t_end if res.cycles else 0.0) + k * dt * rate
+            if hooks is not None:  # obstacles: map, check; a detour spliced in, or a stop along the path
+                nxt = hooks.cycle(ref, np.concatenate([sts[0].q, sts[1].q]), traj, t)  # type: ignore[union-attr]
+                if nxt is not traj:
+                    traj, end = nxt, nxt.duration + SETTLE_CYCLES * dt
             q, qd, _ = traj.sample(t)
+            qd = qd * rate  # per controller second
             try:
                 for i, b in enumerate(bs):
                     sl = slice(6 * i, 6 * i + 6)
@@ -322,6 +375,10 @@ class DualArmController:
                 self._hold_seen = list(seen)
             if done:
                 res.completed = True
+                if hooks is not None:
+                    res.blocked, res.detours, res.taken = hooks.blocked, hooks.plans, hooks.taken
+                    res.t_blocked = hooks.stopped_at
+                    res.completed = hooks.blocked is None
                 return res
 
     # -- tasks --------------------------------------------------------------------------------------
@@ -393,23 +450,32 @@ class DualArmController:
         targets = [np.asarray(t, dtype=float) for t in left_targets]
         runs: list[RunResult] = []
         faults: list[Fault] = []
-        recoveries = 0
+        recoveries = stops = 0
         while True:
             traj, marks = self.plan_carry(targets, rel, tcp_speed)
-            r = self.run(traj)
+            run_traj: Trajectory = traj
+            if self.obstacles is not None:
+                run_traj, why = self._clear_start(traj)
+                if why:
+                    return CarryResult(False, runs, faults, recoveries, stops, why)
+            r = self.run(run_traj, rel)
             r.label = "carry"
             runs.append(r)
             if r.completed:
-                return CarryResult(True, runs, faults, recoveries)
+                return CarryResult(True, runs, faults, recoveries, stops)
+            if r.fault is None and r.blocked is not None:  # stopped along the path: wait, re-plan the rest
+                stops += 1
+                if "crashed" in r.blocked.reason:
+                    return CarryResult(False, runs, faults, recoveries, stops, r.blocked.reason)
+                targets = self._targets_left(traj, r, targets, marks, run_traj is not traj)
+                continue
             assert r.fault is not None
             faults.append(r.fault)
             if on_fault is not None:
                 on_fault(r.fault)
             if recoveries >= max_recoveries:
-                return CarryResult(False, runs, faults, recoveries)
-            # Targets whose waypoint the run had passed are done.
-            j = int(np.searchsorted(traj.path.x, traj.path_position(r.t_end)[0], side="right")) - 1
-            targets = [t for t, m in zip(targets, marks, strict=False) if m > j] or targets[-1:]
+                return CarryResult(False, runs, faults, recoveries, stops)
+            targets = self._targets_left(traj, r, targets, marks, run_traj is not traj)
             self.recover()
             recoveries += 1
             while (rg := self.regrasp(rel)) is not None:  # a fault during the regrasp: recover, again
@@ -422,12 +488,68 @@ class DualArmController:
                 if on_fault is not None:
                     on_fault(rg.fault)
                 if recoveries >= max_recoveries:
-                    return CarryResult(False, runs, faults, recoveries)
+                    return CarryResult(False, runs, faults, recoveries, stops)
                 self.recover()
                 recoveries += 1
             t_l = self.kin.fk(self.names[0], self.q()[:6], self.tcps[0])
             if len(targets) == 1 and pose_error(t_l, targets[0])[0] < 1e-4:
-                return CarryResult(True, runs, faults, recoveries)
+                return CarryResult(True, runs, faults, recoveries, stops)
+
+    @staticmethod
+    def _targets_left(traj: JointTrajectory, r: RunResult, targets: list[Array], marks: list[int],
+                      detoured_from_start: bool = False) -> list[Array]:
+        """The targets whose waypoint the run had not passed yet. The run is judged on the planned
+        carry up to where it left that plan: its first detour (whose targets are displaced), or
+        the start of a stop along the path (the plan went on at speed, the arms did not); what
+        lay after that is still to do."""
+        t = 0.0 if detoured_from_start else r.t_end
+        if r.detours:
+            t = min(t, min(p.t_splice for p in r.detours))
+        if r.blocked is not None:
+            t = min(t, r.t_blocked)
+        j = int(np.searchsorted(traj.path.x, traj.path_position(t)[0], side="right")) - 1
+        return [x for x, m in zip(targets, marks, strict=False) if m > j] or targets[-1:]
+
+    # -- obstacles ------------------------------------------------------------------------------------
+
+    def _obstacle_hooks(self, rel: Array | None):  # noqa: ANN202 - controller.perception.hooks.LoopHooks | None
+        """Per-run obstacle handling: carries only (a joint move has no relative pose to detour with)."""
+        if self.obstacles is None or rel is None:
+            return None
+        from controller.perception.hooks import LoopHooks
+
+        return LoopHooks(self.obstacles, self.clouds, self.limits, rel=rel, synchronous=self.lockstep)
+
+    def _obstacle_tick(self) -> None:
+        """Between runs: the arms' joints and (lockstep) the cloud due now, into the monitor."""
+        st = self.sync.latest(0)
+        if st is None:
+            return
+        if self.clouds is not None:
+            self.clouds.poll(st.t_ctrl)
+        self.obstacles.record(st.t_ctrl, self.q())
+
+    def _clear_start(self, traj: JointTrajectory) -> tuple[Trajectory, str]:
+        """A carry plan from rest checked against the map: (what to run, "") with a detour spliced
+        in if there is a conflict, waiting (CLEAR_STEP of controller time at a time, the cell
+        stepped in lockstep) while the path is blocked; ("", reason) after ``obstacle_wait``."""
+        mon = self.obstacles
+        waited = 0.0
+        while True:
+            self._obstacle_tick()
+            st = self.sync.latest(0)
+            checked, plan = mon.assess(traj, None, 0.0, now=st.t_ctrl if st is not None else None)
+            if not checked or plan is None:
+                return traj, ""  # no map yet (nothing seen), or clear
+            if plan.tail is not None:
+                return SplicedTrajectory.splice(traj, plan.t_splice, plan.tail), ""
+            if waited >= self.obstacle_wait:
+                return traj, f"obstacle: path blocked for {waited:.1f} s ({plan.reason})"
+            if self.pacer is not None:
+                self.pacer.advance(CLEAR_STEP, "waiting for the path to clear")
+            else:
+                time.sleep(CLEAR_STEP)
+            waited += CLEAR_STEP
 
 
 __all__ = ["DualArmController", "RunResult", "CarryResult", "Command"]

@@ -143,12 +143,11 @@ register(Scenario(
 
 register(Scenario(
     "speed_slider_right",
-    "The right arm's speed slider goes to 50 % for 1 s mid-carry: the right arm's servo runs at half speed, "
-    "a coordinated controller must slow both arms (or stop) to keep the relative pose.",
-    ({"kind": "speed_slider", "arm": "right", "fraction": 0.5, "duration": 1.0},),
+    "The right arm's speed slider goes to 25 % for 1 s mid-carry: the right arm runs its motion at a quarter "
+    "of its pace; the controller runs the trajectory of both arms at the slower arm's speed (slider x scaling, "
+    "one time axis), so the relative pose holds.",
+    ({"kind": "speed_slider", "arm": "right", "fraction": 0.25, "duration": 1.0},),
     undisturbed("speed_slider"),
-    known_failure="the controller ignores the speed slider (target_speed_fraction is not in its RTDE recipe; the "
-                  "emulator's speed_scaling stays 1.0): the right arm lags, the relative pose breaks by ~10 mm",
     tags=("controller",)))
 
 register(Scenario(

@@ -48,7 +48,13 @@ class ArmState:
     safety_mode: int
     runtime_state: int
     safety_status_bits: int
-    speed_scaling: float
+    speed_scaling: float  # the controller's own scaling (trajectory limiter, reduced mode)
+    target_speed_fraction: float = 1.0  # the speed slider
+
+    @property
+    def speed(self) -> float:
+        """How fast the arm runs its motions now: slider x scaling (UR's "combined" scaling)."""
+        return self.speed_scaling * self.target_speed_fraction
 
     @property
     def moving_ok(self) -> bool:

@@ -31,7 +31,7 @@ from controller.hal.base import LOCKSTEP_FIELD, ArmState, Array, HalError, LinkS
 
 TICK_SOURCE = "urhil-lockstep"  # the emulator's lockstep tick (emulator/services/rtde.py)
 OUTPUTS = ("timestamp", "actual_q", "actual_qd", "target_q", "robot_mode", "safety_mode", "runtime_state",
-           "safety_status_bits", "speed_scaling")
+           "safety_status_bits", "speed_scaling", "target_speed_fraction")
 
 
 class OwnBackend:
@@ -112,7 +112,8 @@ class OwnBackend:
         st = ArmState(self.name, s.seq, s.timestamp or 0.0, s.arrival_ns * 1e-9,
                       np.array(v["actual_q"]), np.array(v["actual_qd"]), np.array(v["target_q"]),
                       int(v["robot_mode"]), int(v["safety_mode"]), int(v["runtime_state"]),  # type: ignore[call-overload]
-                      int(v["safety_status_bits"]), float(v["speed_scaling"]))  # type: ignore[arg-type]
+                      int(v["safety_status_bits"]), float(v["speed_scaling"]),  # type: ignore[arg-type]
+                      float(v["target_speed_fraction"]))  # type: ignore[arg-type]
         self._latest = st
         self._arrivals.append(st.t_host)
         fn = self._listener

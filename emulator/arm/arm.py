@@ -110,8 +110,9 @@ class EmulatedArm:
             q = self.physics.q(self.name)
             self._gen = motion.Hold(q)
             ref = motion.Reference(q.copy(), np.zeros(6), np.zeros(6))
-        qd = np.clip(ref.qd, -self._vel_max, self._vel_max)
-        self.ref = motion.Reference(ref.q, qd, ref.qdd)
+        # A generator's rates are per unit of its (scaled) time: per second of the cell's, x scale.
+        qd = np.clip(ref.qd * scale, -self._vel_max, self._vel_max)
+        self.ref = motion.Reference(ref.q, qd, ref.qdd * (scale * scale))
         if self.modes.powered and self.modes.robot_mode == RobotMode.RUNNING:
             self.physics.set_servo(self.name, self.ref.q, self.ref.qd)
         else:  # brakes engaged: hold where the joints are

@@ -285,3 +285,24 @@ def test_bad_specs_are_clear_errors(spec, message):
         c.faults.add(spec)
     assert message in str(e.value)
     assert c.faults.list() == []
+
+
+@pytest.mark.parametrize("fraction", [1.0, 0.5, 0.25])
+def test_speed_slider_slows_a_move_in_time_and_its_velocity_reference_with_it(fraction):
+    """The slider stretches a movej in time; the servo reference's velocity is per second of the
+    cell (the position's own rate), not per second of the stretched motion."""
+    c = make_cell(arms=1, servers=False)
+    arm = c.arms["arm0"]
+    arm.status.speed_slider = fraction
+    arm.move_joints([0.3, -1.4, 1.4, -1.6, -1.5, 0.2], v=0.5, a=1.0)
+    step = arm.step_time
+    qs, qds = [], []
+    for _ in range(int(3.0 / fraction / step)):  # to cruise at the slider's pace
+        c.cycle()
+        qs.append(arm.ref.q.copy())
+        qds.append(arm.ref.qd.copy())
+    fd = [(b - a) / step for a, b in zip(qs, qs[1:], strict=False)]
+    err = max(float(abs(f - qd).max()) for f, qd in zip(fd, qds[1:], strict=True))
+    assert err < 1.0 * step * 1.01, err  # within one cycle's acceleration (a = 1 rad/s^2)
+    peak = max(float(abs(qd).max()) for qd in qds)
+    assert peak == pytest.approx(0.5 * fraction, rel=0.02)  # the leading joint cruises at v x slider
