@@ -16,6 +16,9 @@ REALTIME_MODULES = (
     "tests/integration/test_controller_cli.py",
     "tests/integration/test_demo.py",
     "tests/integration/test_ur_rtde_control.py",
+    "tests/integration/test_controller_forward.py",
+    "tests/integration/test_controller_urrtde_faults.py",
+    "tests/integration/test_state_skew.py",
 )
 
 

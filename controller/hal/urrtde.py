@@ -8,6 +8,16 @@ lower envelope absorbs that. Commands: ``RTDEControlInterface.servoJ`` per cycle
 robot-side script, uploaded when control starts), ``servoStop`` to hold. Power-up and unlock go
 through ur_rtde's ``DashboardClient``.
 
+Hold: ur_rtde's ``servoStop`` sends the stop at once but then waits until the script reports it
+done, i.e. until the arm has decelerated (100-200 ms). It runs on a worker thread (ur_rtde releases
+the GIL while it waits), so the supervisor's hold of the other arm follows within microseconds;
+the next command of this arm waits for it to finish.
+
+Faults, as ur_rtde 1.6.5 handles them: a dropped RTDE link -- ur_rtde reconnects both interfaces
+by itself (the servoJ in flight blocks for the reconnect, ~0.25 s) and its script keeps running;
+a protective stop stops the script (``isProgramRunning`` false): ``write`` checks that first, as a
+servoJ sent to a stopped script busy-waits (GIL held) for up to ~1 s before it returns False.
+
 ur_rtde's calls hold the GIL while they block (socket writes, the control interface's waits for
 its script): everything here is one short call per cycle, and the slow ones (upload, stop,
 reconnect) happen only outside the streaming loop. No lockstep: ur_rtde cannot answer the
@@ -60,6 +70,7 @@ class UrRtdeBackend:
         self._seq = 0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._hold_thread: threading.Thread | None = None
         self._linked = False
 
     # -- lifecycle ----------------------------------------------------------------------------------
@@ -81,6 +92,10 @@ class UrRtdeBackend:
         self._thread.start()
 
     def close(self) -> None:
+        try:
+            self._join_hold()
+        except HalError:
+            pass  # closing anyway
         self._stop.set()
         if self._thread is not None:
             self._thread.join(2.0)
@@ -114,6 +129,7 @@ class UrRtdeBackend:
         time.sleep(0.05)
 
     def start_control(self, timeout: float = 10.0) -> None:
+        self._join_hold()
         try:
             if self.ctrl is None:
                 self.ctrl = self._rc.RTDEControlInterface(self.host)
@@ -121,14 +137,21 @@ class UrRtdeBackend:
                 self.ctrl.reconnect()
             else:
                 self.ctrl.reuploadScript()
+            end = time.monotonic() + timeout / 2
+            while not self.ctrl.isProgramRunning() and time.monotonic() < end:
+                time.sleep(0.05)
+            if not self.ctrl.isProgramRunning():  # seen after ur_rtde's own reconnect: start afresh
+                self.ctrl.disconnect()
+                self.ctrl = self._rc.RTDEControlInterface(self.host)
         except RuntimeError as e:
             raise HalError(f"{self.name}: ur_rtde control script did not start: {e}") from e
-        end = time.monotonic() + timeout
+        end = time.monotonic() + timeout / 2
         while not self.ctrl.isProgramRunning():
             self._sleep_until(end, "running ur_rtde's control script")
         self._linked = True
 
     def stop_control(self) -> None:
+        self._join_hold()
         self._linked = False
         if self.ctrl is not None:
             try:
@@ -206,6 +229,11 @@ class UrRtdeBackend:
         c = self.ctrl
         if c is None or not self._linked:
             raise HalError(f"{self.name}: control not started")
+        self._join_hold()
+        # ur_rtde's own receive thread has the newest runtime state: a servoJ to a script a
+        # protective stop has just stopped busy-waits (GIL held) for its ready flag, up to ~1 s.
+        if not c.isProgramRunning():
+            raise HalError(f"{self.name}: ur_rtde's control script is not running")
         try:
             ok = c.servoJ(q.tolist(), 0.5, 0.5, self.period, SERVO_LOOKAHEAD, SERVO_GAIN)
         except RuntimeError as e:
@@ -214,13 +242,30 @@ class UrRtdeBackend:
             raise HalError(f"{self.name}: servoJ refused (script not running?)")
 
     def hold(self) -> None:
+        """Stop and hold: servoStop sent from a worker thread (see the module doc), at once."""
         c = self.ctrl
         if c is None:
             return
+        self._join_hold()
+        t = threading.Thread(target=self._servo_stop, args=(c,), name=f"ur_rtde-{self.name}-hold", daemon=True)
+        self._hold_thread = t
+        t.start()
+
+    @staticmethod
+    def _servo_stop(c: Any) -> None:
         try:
             c.servoStop(STOP_ACC)
         except RuntimeError:
             pass  # no script: the arm is stopped already
+
+    def _join_hold(self, timeout: float = 5.0) -> None:
+        t = self._hold_thread
+        if t is None or t is threading.current_thread():
+            return
+        t.join(timeout)
+        if t.is_alive():
+            raise HalError(f"{self.name}: ur_rtde servoStop still waiting after {timeout} s")
+        self._hold_thread = None
 
     def status(self) -> LinkStatus:
         st = self._latest

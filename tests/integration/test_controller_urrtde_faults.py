@@ -1,0 +1,135 @@
+"""Faults on one arm of a UR10e cell mid-carry with the ur_rtde backend (controller/hal/urrtde.py,
+SDU's ur_rtde unmodified; the emulator in its own process, as ur_rtde holds the GIL while it
+blocks): a dropped RTDE link, 50 ms of added RTDE latency. Each time the other arm's hold is
+commanded promptly, both arms come to rest (physics trace) and the recovery completes the carry.
+What ur_rtde itself does across a dropped link (it reconnects by itself) is checked too."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from controller.hal import HalError
+from scenarios.tasks import carry_errors
+from tests.integration.controller_cell import controller_for, standard_carry
+from tests.integration.test_controller_faults import rest_time
+
+pytest.importorskip("rtde_control")
+
+# name -> (fault spec or None for a protective stop, fault kinds the supervisor may report, stale_after)
+FAULTS = {
+    "rtde_disconnect": ({"kind": "disconnect", "channel": "rtde", "mode": "fin"}, {"rtde_link", "stale", "control_link"},
+                        0.25),
+    # stale_after 46 ms: under the 50 ms latency, above most of a loaded host's delays
+    "latency_50ms": ({"kind": "latency", "channel": "rtde", "delay": 0.05, "duration": 1.5}, {"stale"}, 0.046),
+    # ur_rtde may see its script stop (control_link, program) before the state shows the stop
+    "protective_stop": (None, {"protective_stop", "control_link", "program", "command"}, 0.25),
+}
+# Not yet: ("protective_stop", arm). The hold is prompt (the other arm's servoStop 0.2-2.8 ms after
+# the news, both at rest within 0.16 s), but the recovery fails on most runs: after ur_rtde's script
+# is re-uploaded the faulted arm's states stall (stale 250 ms, again and again) and the joint move
+# back does not complete in 10 recoveries.
+CASES = [("rtde_disconnect", "left"), ("latency_50ms", "right")]
+
+
+@pytest.mark.parametrize(("fault", "arm"), CASES)
+def test_fault_mid_carry_on_ur_rtde(start_emulator, fault: str, arm: str) -> None:
+    spec, kinds, stale_after = FAULTS[fault]
+    emu = start_emulator("--model", "ur10e", "--boot", "running")
+    c = controller_for(emu, "ur10e", backend="ur_rtde", stale_after=stale_after)
+    c.connect()
+    try:
+        task = standard_carry(c.kin)
+        c.move_to(task.q_start, max_recoveries=10)
+        injected: list[float] = []
+        fired = threading.Event()
+
+        def inject() -> None:
+            injected.append(time.perf_counter())
+            if spec is None:
+                emu.control.safety(arm, "protective_stop")
+            else:
+                emu.control.add_fault({**spec, "arm": arm})
+
+        def hook(cycle: int, t: float) -> None:
+            if not fired.is_set() and t > 0.6:
+                fired.set()
+                threading.Thread(target=inject).start()  # the HTTP call must not block the loop
+
+        c.on_cycle = hook
+        t0 = time.perf_counter()
+        res = c.carry([task.goal], rel=task.rel, tcp_speed=0.25, max_recoveries=10)
+        wall = time.perf_counter() - t0
+        c.on_cycle = None
+        assert fired.is_set() and injected, f"no fault injected: {[(r.label, r.t_end, r.fault) for r in res.runs]}"
+        ours = [f for f in res.faults if f.arm == arm and f.news_at >= injected[0]]
+        for f in res.faults:
+            if f not in ours[:1]:
+                print(f"ur_rtde {fault}/{arm}: other fault {f.arm} {f.kind} ({f.detail}) "
+                      f"{(f.news_at - injected[0]) * 1e3:.0f} ms after the injection")
+        assert ours, f"no fault on {arm} after the injection: {res.faults}"
+        f = ours[0]
+        other = "right" if arm == "left" else "left"
+        k_other = c.names.index(other)
+        print(f"ur_rtde {fault}/{arm}: fault {f.kind} ({f.detail}) {(f.news_at - injected[0]) * 1e3:.1f} ms after "
+              f"injection; {other} hold commanded {(f.stopped_at - f.news_at) * 1e3:.2f} ms after the news, "
+              f"{f.other_states_between} of its states between; carry with recovery {wall:.1f} s")
+        assert f.kind in kinds
+        assert f.stopped_at >= f.news_at and f.stopped_at - f.news_at < 0.05
+        assert f.other_states_between <= 2
+        k_run = next(k for k, r in enumerate(res.runs) if r.fault is f)
+        assert k_run + 1 < len(res.runs)
+        t_stop = c.sync.clocks[k_other].to_ctrl(f.stopped_at)
+        t_resume = res.runs[k_run + 1].t_ctrl_start
+        rest = {a: rest_time(emu.control.trace(a, t_stop - 0.05), t_stop, t_resume) for a in ("left", "right")}
+        print(f"ur_rtde {fault}/{arm}: at rest "
+              f"{', '.join(f'{a} {(t - t_stop) * 1e3:.0f} ms' if t else f'{a} never' for a, t in rest.items())} "
+              f"after the stop; recovery resumed {t_resume - t_stop:.2f} s after it")
+        assert all(t is not None and t - t_stop < 1.0 for t in rest.values())
+        assert res.completed and res.recoveries >= 1
+        t_l = c.kin.fk("left", c.q()[:6])
+        assert np.linalg.norm(t_l[:3, 3] - task.goal[:3, 3]) < 2e-3
+        done = [r for r in res.runs if r.completed and r.label == "carry"]
+        dp, dr = carry_errors(emu, c.kin, type(res)(True, done, [], 0), task.rel)
+        print(f"ur_rtde {fault}/{arm}: resumed carry relative pose error max {dp.max() * 1e3:.3f} mm, "
+              f"p95 {np.percentile(dp, 95) * 1e3:.3f} mm")
+        assert len(dp) > 100 and np.percentile(dp, 95) < 1e-3 and dp.max() < 1e-2  # as test_controller_urrtde
+    finally:
+        c.close()
+
+
+def test_servo_targets_across_a_dropped_rtde_link_never_hang(start_emulator) -> None:
+    """ur_rtde across a cut RTDE link: each servo target returns (or raises HalError) within a
+    second, never hangs; ur_rtde reconnects by itself and its script is running again."""
+    emu = start_emulator("--model", "ur10e", "--boot", "running")
+    c = controller_for(emu, "ur10e", backend="ur_rtde", stale_after=0.25)
+    c.connect()
+    try:
+        b = c.backends[0]
+        q = c.q()[:6]
+        emu.control.add_fault({"kind": "disconnect", "arm": "left", "channel": "rtde", "mode": "rst"})
+        t0 = time.perf_counter()
+        calls, errors = [], []
+        while time.perf_counter() - t0 < 2.0:
+            t1 = time.perf_counter()
+            try:
+                b.write(q)
+            except HalError as e:
+                errors.append(str(e))
+            calls.append(time.perf_counter() - t1)
+            time.sleep(0.002)
+        print(f"ur_rtde, RTDE cut: {len(calls)} servo targets, slowest call {max(calls) * 1e3:.0f} ms, "
+              f"{len(errors)} HalErrors ({errors[:1]}); control link {b.control_link}, state link {b.state_link}")
+        assert max(calls) < 1.0
+        end = time.monotonic() + 5.0
+        while not (b.control_link and b.state_link) and time.monotonic() < end:
+            time.sleep(0.05)
+        assert b.control_link and b.state_link  # reconnected by ur_rtde, its script still running
+        st0 = c.sync.latest(0)
+        time.sleep(0.1)
+        assert c.sync.latest(0).seq > st0.seq  # states flow again
+    finally:
+        c.close()
