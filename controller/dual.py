@@ -316,8 +316,12 @@ class DualArmController:
                 res.fault = sup.stop_all(fault)
                 return res
             sts = [sync.latest(0), sync.latest(1)]
-            if any(s is None or s.seq <= k for s, k in zip(sts, seen, strict=True)):
-                if self.lockstep:  # an arm without a new state (a fault held or lost it): no command
+            # Paced by the reference (left) arm's states: a late state of the other arm (latency
+            # below the stale limit, which the supervisor watches) must not hold both arms' commands
+            # back, or they would stop and then jump together (30 ms of RTDE latency on the right
+            # arm: a 16-cycle gap and 3.7 mm of relative error).
+            if sts[0] is None or sts[1] is None or sts[0].seq <= seen[0]:
+                if self.lockstep:  # the reference arm without a new state (a fault held or lost it): no command
                     for b in bs:
                         b.ack()
                 continue
