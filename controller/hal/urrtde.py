@@ -191,7 +191,8 @@ class UrRtdeBackend:
                 host = time.perf_counter()
                 for _ in range(3):  # every field of the same package
                     vals = (r.getActualQ(), r.getActualQd(), r.getTargetQ(), r.getRobotMode(), r.getSafetyMode(),
-                            r.getRuntimeState(), r.getSafetyStatusBits(), r.getSpeedScaling())
+                            r.getRuntimeState(), r.getSafetyStatusBits(), r.getSpeedScaling(),
+                            r.getTargetSpeedFraction())
                     t2 = r.getTimestamp()
                     if t2 == t:
                         break
@@ -201,7 +202,7 @@ class UrRtdeBackend:
             last = t
             self._seq += 1
             st = ArmState(self.name, self._seq, t, host, np.array(vals[0]), np.array(vals[1]), np.array(vals[2]),
-                          int(vals[3]), int(vals[4]), int(vals[5]), int(vals[6]), float(vals[7]))
+                          int(vals[3]), int(vals[4]), int(vals[5]), int(vals[6]), float(vals[7]), float(vals[8]))
             self._latest = st
             self._arrivals.append(host)
             fn = self._listener
