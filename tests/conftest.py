@@ -1,4 +1,5 @@
-"""Suite-wide test policy."""
+"""Suite-wide test policy: reruns for the real-time controller tests, and how the suite is
+spread over pytest-xdist workers (``.ci/run`` runs ``-n 2 --dist loadgroup``)."""
 
 from __future__ import annotations
 
@@ -21,10 +22,26 @@ REALTIME_MODULES = (
     "tests/integration/test_state_skew.py",
 )
 
+# xdist groups (used by --dist loadgroup; without xdist the marks do nothing):
+# * the real-time controller modules form one group, so one worker runs them one after the
+#   other: two 500 Hz controller loops and their two emulators at once would oversubscribe two
+#   cores and turn host stalls into reruns. The other worker takes the rest meanwhile.
+# * every other module is a group of its own: a module-scoped emulator is started once, and
+#   the modules that serve a fixed loopback address (127.0.0.9 in tests/protocols, ...) never
+#   run twice at once.
+REALTIME_GROUP = "realtime"
 
+
+def _module(item: pytest.Item) -> str:
+    return item.nodeid.split("::", 1)[0]
+
+
+@pytest.hookimpl(tryfirst=True)  # before xdist turns xdist_group marks into scopes
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    if not config.pluginmanager.hasplugin("rerunfailures"):
-        return
+    reruns = config.pluginmanager.hasplugin("rerunfailures")
     for item in items:
-        if str(item.fspath).replace("\\", "/").endswith(REALTIME_MODULES):
+        module = _module(item)
+        realtime = module.endswith(REALTIME_MODULES)
+        item.add_marker(pytest.mark.xdist_group(REALTIME_GROUP if realtime else module))
+        if realtime and reruns:
             item.add_marker(pytest.mark.flaky(reruns=2, reruns_delay=1))

@@ -7,7 +7,6 @@ reverse ports, so that these tests never collide with other emulators on the mac
 from __future__ import annotations
 
 import math
-import random
 import time
 from pathlib import Path
 
@@ -34,23 +33,18 @@ INTERPRETER = "install_interpreter" in (Path(emulator.__file__).parent / "cell.p
 needs_interpreter = pytest.mark.skipif(not INTERPRETER, reason="urhil emulate does not run URScript yet")
 
 
-def cell(start_emulator, tmp_path: Path, model: str = "ur10e", boot: str = "running"):  # noqa: ANN001, ANN201
-    net = random.randint(64, 250)
-    cfg = tmp_path / "cell.yaml"
-    cfg.write_text(f"model: {model}\nboot: {boot}\narms:\n"
-                   f"  - {{name: left, host: 127.0.{net}.2, base_xyz: [-0.5, 0, 0]}}\n"
-                   f"  - {{name: right, host: 127.0.{net}.3, base_xyz: [0.5, 0, 0]}}\n")
-    return start_emulator("--config", str(cfg))
-
-
+def cell(start_emulator, model: str = "ur10e", boot: str = "running"):  # noqa: ANN001, ANN201
+    """Two arms at x = -0.5 and +0.5 on a loopback /24 the fixture leases (no other cell, in
+    this process or another xdist worker, can take the same addresses)."""
+    return start_emulator("--model", model, "--boot", boot)
 
 
 # ---------------------------------------------------------------------------------------------- RTDE
 
 
 @pytest.mark.parametrize(("model", "divisor", "step"), [("ur10e", 1, 0.002), ("ur10", 1, 0.008), ("ur10e", 5, 0.010)])
-def test_rtde_streams_without_timestamp_gaps(start_emulator, tmp_path, model, divisor, step) -> None:
-    emu = cell(start_emulator, tmp_path, model)
+def test_rtde_streams_without_timestamp_gaps(start_emulator, model, divisor, step) -> None:
+    emu = cell(start_emulator, model)
     conns = [RtdeConnection(h, outputs=["timestamp", "actual_q", "robot_mode", "runtime_state"], divisor=divisor)
              for h in emu.endpoints.values()]
     for c in conns:
@@ -73,8 +67,8 @@ def test_rtde_streams_without_timestamp_gaps(start_emulator, tmp_path, model, di
 # ----------------------------------------------------------------------------------------- dashboard
 
 
-def test_dashboard_powers_both_arms_up_from_power_off(start_emulator, tmp_path) -> None:
-    emu = cell(start_emulator, tmp_path, "ur10e", boot="power_off")
+def test_dashboard_powers_both_arms_up_from_power_off(start_emulator) -> None:
+    emu = cell(start_emulator, "ur10e", boot="power_off")
     clients = [DashboardClient(h) for h in emu.endpoints.values()]
     try:
         for d in clients:
@@ -94,8 +88,8 @@ def test_dashboard_powers_both_arms_up_from_power_off(start_emulator, tmp_path) 
 # ------------------------------------------------------------------------------------------- primary
 
 
-def test_primary_sees_version_state_and_program_lifecycle(start_emulator, tmp_path) -> None:
-    emu = cell(start_emulator, tmp_path, "ur10")
+def test_primary_sees_version_state_and_program_lifecycle(start_emulator) -> None:
+    emu = cell(start_emulator, "ur10")
     with PrimaryClient(emu.endpoints["left"]) as p:
         assert p.version is not None and (p.version.major, p.version.minor) == (3, 15)
         st = p.wait_state()
@@ -125,8 +119,8 @@ def drivers(emu, model_e: bool = True, **kw):  # noqa: ANN001, ANN003, ANN201
 
 
 @needs_interpreter
-def test_servo_stream_trajectory_and_script_commands(start_emulator, tmp_path) -> None:
-    emu = cell(start_emulator, tmp_path, "ur10e", boot="power_off")
+def test_servo_stream_trajectory_and_script_commands(start_emulator) -> None:
+    emu = cell(start_emulator, "ur10e", boot="power_off")
     arms = drivers(emu)
     try:
         for d in arms:
@@ -182,8 +176,8 @@ def _motion_start(d: ArmDriver, q0: list[float], since_seq: int, timeout: float)
 
 
 @needs_interpreter
-def test_synchronised_start_of_both_arms(start_emulator, tmp_path) -> None:
-    emu = cell(start_emulator, tmp_path, "ur10e")
+def test_synchronised_start_of_both_arms(start_emulator) -> None:
+    emu = cell(start_emulator, "ur10e")
     arms = drivers(emu)
     try:
         for d in arms:
@@ -208,8 +202,8 @@ def test_synchronised_start_of_both_arms(start_emulator, tmp_path) -> None:
 
 
 @needs_interpreter
-def test_silent_pc_stops_the_arm_and_the_program_is_restarted(start_emulator, tmp_path) -> None:
-    emu = cell(start_emulator, tmp_path, "ur10e")
+def test_silent_pc_stops_the_arm_and_the_program_is_restarted(start_emulator) -> None:
+    emu = cell(start_emulator, "ur10e")
     (left, right) = drivers(emu, program=ProgramConfig(stop_acc=8.0))
     try:
         right.close()

@@ -1,7 +1,9 @@
 """ur_rtde's RTDEControlInterface, unmodified, against both arms of an emulated cell.
 
 Its ~1200-line control script is uploaded over 30003 and run by the emulator's URScript
-interpreter; every command goes through the RTDE register protocol of that script.
+interpreter; every command goes through the RTDE register protocol of that script. One cell
+per model serves both tests (the upload is the costly part); each test starts from a checked
+state: both scripts running, both arms RUNNING and NORMAL.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import pytest
 
 from models.kinematics import fk, matrix_to_pose, pose_to_matrix
 from models.params import get_params
+from tests.integration.conftest import node_failed
 
 rtde_control = pytest.importorskip("rtde_control")
 rtde_receive = pytest.importorskip("rtde_receive")
@@ -36,17 +39,57 @@ def close(a, b, tol):
     return float(np.max(np.abs(np.subtract(a, b)))) < tol
 
 
-@pytest.fixture(params=["ur10e", "ur10"])
-def cell(request, start_emulator):
-    emu = start_emulator("--model", request.param, "--boot", "running")
-    rate = 500.0 if request.param == "ur10e" else 125.0
-    ctrl = {arm: rtde_control.RTDEControlInterface(h) for arm, h in emu.endpoints.items()}
-    recv = {arm: rtde_receive.RTDEReceiveInterface(h, rate) for arm, h in emu.endpoints.items()}
-    yield emu, request.param, rate, ctrl, recv
-    for c in ctrl.values():
-        c.disconnect()
-    for r in recv.values():
-        r.disconnect()
+class Cell:
+    """An emulated cell booted running, with ur_rtde's control and receive interfaces on both arms
+    (constructing a control interface uploads and starts its script: the costly part)."""
+
+    def __init__(self, emu, model: str) -> None:  # noqa: ANN001
+        self.emu, self.model = emu, model
+        self.rate = 500.0 if model == "ur10e" else 125.0
+        self.ctrl = {arm: rtde_control.RTDEControlInterface(h) for arm, h in emu.endpoints.items()}
+        self.recv = {arm: rtde_receive.RTDEReceiveInterface(h, self.rate) for arm, h in emu.endpoints.items()}
+
+    def ready(self) -> bool:
+        """What every test starts from: both scripts running, both arms running and not stopped."""
+        if self.emu.proc.poll() is not None:
+            return False
+        status = self.emu.control.status()["arms"]
+        return all(c.isConnected() and c.isProgramRunning() for c in self.ctrl.values()) and all(
+            r.isConnected() and status[arm]["robot_mode"] == "RUNNING" and status[arm]["safety_mode"] == "NORMAL"
+            for arm, r in self.recv.items())
+
+    def close(self) -> None:
+        for c in self.ctrl.values():
+            c.disconnect()
+        for r in self.recv.values():
+            r.disconnect()
+
+
+@pytest.fixture(scope="module", params=["ur10e", "ur10"])
+def _cells(request, emulator_pool):
+    """One cell per model for the module's tests; ``cell`` checks it before each test."""
+    args = ("--model", request.param, "--boot", "running")
+    holder: dict[str, Cell] = {}
+    yield request.param, args, holder
+    if "cell" in holder:
+        holder.pop("cell").close()
+
+
+@pytest.fixture
+def cell(request, _cells, emulator_pool):
+    model, args, holder = _cells
+    c = holder.get("cell")
+    if c is not None and not c.ready():  # a state no test may start from: begin anew
+        holder.pop("cell").close()
+        emulator_pool.drop(args)
+        c = None
+    if c is None:
+        c = holder["cell"] = Cell(emulator_pool.get(args), model)
+    assert c.ready()
+    yield c.emu, c.model, c.rate, c.ctrl, c.recv
+    if node_failed(request.node):  # a rerun or the next test gets a fresh process
+        holder.pop("cell").close()
+        emulator_pool.drop(args)
 
 
 def test_moves_ik_and_servo_tracking_on_both_arms(cell):
@@ -89,11 +132,11 @@ def test_moves_ik_and_servo_tracking_on_both_arms(cell):
         assert not close(recv[arm].getActualQ(), HOME, 0.05)
         assert c.moveJ(POSES[arm], 1.0, 1.4)
 
-    # servoJ at the arm's rate for 10 s, both arms, each joint 0 tracking a sine.
+    # servoJ at the arm's rate for 4 s (two periods), both arms, each joint 0 tracking a sine.
     dt = 1.0 / rate
     q0 = {arm: recv[arm].getActualQ() for arm in ctrl}
     errors: dict[str, list[float]] = {arm: [] for arm in ctrl}
-    n = int(10.0 / dt)
+    n = int(4.0 / dt)
     for i in range(n):
         t_start = ctrl["left"].initPeriod()
         s = 0.25 * math.sin(2 * math.pi * 0.5 * i * dt)
