@@ -95,8 +95,9 @@ def test_a_program_socket_goes_through_the_proxy_to_the_pc(setup):
     pc.close()
 
 
-def test_reverse_relay_frames_the_pcs_int32_messages(setup):
-    _, proxy = setup
+def reverse_relay_dropping_every_other(proxy):
+    """A PC-side server, the proxy relaying a robot's program socket to it, every other PC->arm
+    message dropped: (pc listener, port, robot side, PC side)."""
     pc = socket.socket()
     pc.bind(("127.0.0.1", 0))
     pc.listen(1)
@@ -106,6 +107,12 @@ def test_reverse_relay_frames_the_pcs_int32_messages(setup):
     conn, _ = pc.accept()
     proxy.faults.add({"kind": "drop", "channel": "socket:reverse_socket", "direction": "to_arm",
                       "model": "periodic", "every": 2, "burst": 1})
+    return pc, port, robot, conn
+
+
+def test_reverse_relay_frames_the_pcs_int32_messages(setup):
+    _, proxy = setup
+    pc, port, robot, conn = reverse_relay_dropping_every_other(proxy)
     msgs = [struct.pack(">8i", i, 0, 0, 0, 0, 0, 0, 1) for i in range(10)]
     for m in msgs:
         conn.sendall(m[:13])  # the PC's writes arrive in odd pieces: the proxy frames int32[8]
@@ -144,15 +151,7 @@ def test_capture_shows_the_arm_side_of_a_faulty_link(setup, tmp_path):
         for cmd in (b"robotmode\n", b"safetymode\n"):
             s.sendall(cmd)
             f.readline()
-    pc = socket.socket()
-    pc.bind(("127.0.0.1", 0))
-    pc.listen(1)
-    port = pc.getsockname()[1]
-    proxy.call(lambda: proxy.reverse("reverse_socket", "127.0.0.1", port)).result()
-    robot = socket.create_connection((proxy.listen_host, port), timeout=2)
-    conn, _ = pc.accept()
-    proxy.faults.add({"kind": "drop", "channel": "socket:reverse_socket", "direction": "to_arm",
-                      "model": "periodic", "every": 2, "burst": 1})
+    pc, port, robot, conn = reverse_relay_dropping_every_other(proxy)
     for i in range(6):
         conn.sendall(struct.pack(">8i", i, 0, 0, 0, 0, 0, 0, 1))
     robot.settimeout(2)
