@@ -105,18 +105,23 @@ class Connection:
             return
         self.flush()
         self.out += data
+        self._send_out()
+
+    def _send_out(self) -> bool:
+        """Write what is queued; False if the socket is full or closed (the rest waits)."""
         while self.out and not self.closed:
             try:
                 n = self.sock.send(self.out)
             except (BlockingIOError, InterruptedError):
-                return
+                return False
             except OSError:
                 self.close()
-                return
+                return False
             self.bytes_out += n
             if self.tap is not None:
                 self.tap.sent(bytes(self.out[:n]))
             del self.out[:n]
+        return not self.closed
 
     def flush(self) -> None:
         if self.closed:
@@ -125,18 +130,8 @@ class Connection:
             released = self.pipe.release_outbound()
             if released:
                 self.out += released
-            while self.out:
-                try:
-                    n = self.sock.send(self.out)
-                except (BlockingIOError, InterruptedError):
-                    return
-                except OSError:
-                    self.close()
-                    return
-                self.bytes_out += n
-                if self.tap is not None:
-                    self.tap.sent(bytes(self.out[:n]))
-                del self.out[:n]
+            if not self._send_out():
+                return
             if not released:
                 break
         if self.close_after_flush:
