@@ -6,9 +6,11 @@ any linear clock, so the figure shows the emulation's limit, not the estimator's
 fault (outputs released a fraction of a cycle late by the host's sleep: truth = trace + fraction).
 Replay: each live run's packages (real arrival jitter) re-timed as smoothly drifting clocks
 with cycles offset in phase, through a fresh StateSync (exact truth). During a carry (the control
-loop running) unless --idle.
+loop running) unless --idle. --stamps picks the host arrival times: the kernel's receive timestamps
+(controller/driver/rtde.py, the default), perf_counter after the read ("arrival"), or "both": each
+case runs twice, arrival first, on the same machine minutes apart.
 
-    python bench/pair_skew.py [--seconds 6] [--idle]
+    python bench/pair_skew.py [--seconds 6] [--idle] [--stamps kernel|arrival|both] [--cases N]
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from controller.driver import rtde  # noqa: E402
 from tests.integration import emulator_process as ep  # noqa: E402
 from tests.integration.controller_cell import controller_for, standard_carry  # noqa: E402
 from tests.integration.test_state_skew import (  # noqa: E402
@@ -43,7 +46,9 @@ REPLAYS = [((0.0, 0.0), (0.0, 0.0)), ((100.0, -80.0), (0.0, 0.37)), ((1000.0, -5
            ((5000.0, 0.0), (0.0, 0.5))]
 
 
-def case(name: str, specs: list[dict], phase: float, seconds: float, carry: bool) -> None:
+def case(name: str, specs: list[dict], phase: float, seconds: float, carry: bool, kernel: bool) -> None:
+    rtde.KERNEL_STAMPS = kernel
+    name = f"{name} [{'kernel' if kernel else 'arrival'}]"
     lease = ep.SubnetLease.acquire()
     emu = ep.start("--model", "ur10e", "--boot", "running", "--hosts", f"{lease.host(2)},{lease.host(3)}")
     try:
@@ -64,11 +69,14 @@ def case(name: str, specs: list[dict], phase: float, seconds: float, carry: bool
             if worker is not None:
                 worker.join()
             res, stamp_offset = live_residuals(emu, pairs, c.period)
+            reads = [(b.driver.rtde.stamped_reads, b.driver.rtde.fallback_reads) for b in c.backends
+                     if hasattr(b, "driver")]
         finally:
             c.close()
         res = res - phase * c.period  # the phase fault's truth: right's instants that much later
         print(f"live   {name:44s} {figures(res)}")
-        if name in ("no fault", "clocks offset"):
+        print(f"       reads (kernel-stamped, fallback) per arm: {reads}")
+        if name.split(" [")[0] in ("no fault", "clocks offset"):
             for ppm, ph in REPLAYS:
                 rr = replay_residuals(states, c.period, stamp_offset, ppm, ph)
                 label = f"replay of '{name}': drift {ppm} ppm, phase {ph}"
@@ -83,11 +91,15 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=6.0, help="sampling time per case")
     ap.add_argument("--idle", action="store_true", help="sample with the arms at rest (no carry)")
+    ap.add_argument("--stamps", choices=("kernel", "arrival", "both"), default="kernel")
+    ap.add_argument("--cases", type=int, default=len(CASES), help="only the first N cases")
     args = ap.parse_args()
     logging.basicConfig(level=logging.ERROR)
     print(f"pair residual skew |physical instant left - right| ({'idle' if args.idle else 'during a carry'})")
-    for name, (specs, phase) in CASES.items():
-        case(name, specs, phase, args.seconds, not args.idle)
+    modes = {"kernel": [True], "arrival": [False], "both": [False, True]}[args.stamps]
+    for name, (specs, phase) in list(CASES.items())[:args.cases]:
+        for kernel in modes:
+            case(name, specs, phase, args.seconds, not args.idle, kernel)
 
 
 if __name__ == "__main__":

@@ -3,10 +3,22 @@
 ``RtdeConnection.connect()`` runs the handshake in the caller's thread (V with protocol 2,
 falling back to 1 if refused; v; O; one I per input recipe; S) and raises ``RtdeNotFound`` /
 ``RtdeInUse`` naming the fields. Then a daemon thread receives packages: it keeps the latest one,
-appends every package's host arrival time (``time.perf_counter_ns()``, taken once per ``recv``)
-and controller ``timestamp`` to arrays that the state layer takes with ``take_timing()`` (for
-clock estimation), calls ``on_package`` per package and ``on_text`` per text message. With
-``reconnect=True`` a lost connection is re-established with the same recipes.
+appends every package's host arrival time (see below) and controller ``timestamp`` to arrays
+that the state layer takes with ``take_timing()`` (for clock estimation), calls ``on_package`` per
+package and ``on_text`` per text message. With ``reconnect=True`` a lost connection is
+re-established with the same recipes.
+
+Arrival times (``perf_counter_ns`` base). By default (``kernel_stamps``) the socket has
+SO_TIMESTAMPNS set and each read is a ``recvmsg``: Linux hands TCP the software receive
+timestamp of the newest segment in the read (CLOCK_REALTIME), taken in the network stack before
+this process is scheduled, so the time this thread waits for the GIL or a core is not in it.
+It is moved to the perf_counter base by an offset measured (narrowest of a few back-to-back
+reads of both clocks) at connect and refreshed every ``STAMP_REFRESH`` s (a stepped wall clock
+moves it). Coalesced packages: all packages of one read get that one stamp, which is exact for
+the last and late for the earlier ones; late only ever looks like latency, which the clock
+estimator's lower envelope ignores, so nothing is interpolated. A read without the ancillary
+data (another OS, a stamp that is implausible against now) falls back to ``perf_counter_ns``
+after the read, as with ``kernel_stamps=False``.
 
 The output rate is ``frequency`` if given, else the controller maximum (125 Hz for major < 5,
 500 Hz otherwise) divided by ``divisor``. Protocol 1 cannot ask for a rate: the controller sends
@@ -17,6 +29,8 @@ from __future__ import annotations
 
 import logging
 import socket
+import struct
+import sys
 import threading
 import time
 from array import array
@@ -47,6 +61,23 @@ log = logging.getLogger(__name__)
 _E = TypeVar("_E")
 
 RTDE_PORT = 30004
+SO_TIMESTAMPNS = 35  # Linux (asm-generic/socket.h); the socket module does not name it
+STAMP_REFRESH = 1.0  # s between re-measurements of the wall-clock -> perf_counter offset
+KERNEL_STAMPS = sys.platform.startswith("linux")  # the default; bench/pair_skew.py switches it
+_ANC = socket.CMSG_SPACE(16) if hasattr(socket, "CMSG_SPACE") else 0  # one struct timespec
+
+
+def realtime_offset_ns(tries: int = 5) -> int:
+    """perf_counter_ns - CLOCK_REALTIME ns, from the narrowest of a few back-to-back reads."""
+    best = None
+    for _ in range(tries):
+        a = time.perf_counter_ns()
+        r = time.clock_gettime_ns(time.CLOCK_REALTIME)
+        b = time.perf_counter_ns()
+        if best is None or b - a < best[0]:
+            best = (b - a, (a + b) // 2 - r)
+    assert best is not None
+    return best[1]
 
 
 class RtdeError(Exception):
@@ -94,7 +125,7 @@ class RtdeConnection:
                  on_text: Callable[[TextMessage], None] | None = None,
                  on_connection: Callable[[bool], None] | None = None,
                  reconnect: bool = False, reconnect_delay: float = 0.5,
-                 timing_capacity: int = 2_000_000) -> None:
+                 timing_capacity: int = 2_000_000, kernel_stamps: bool | None = None) -> None:
         if divisor < 1:
             raise ValueError("divisor must be >= 1")
         self.host, self.port = host, port
@@ -105,6 +136,9 @@ class RtdeConnection:
         self.on_package, self.on_text, self.on_connection = on_package, on_text, on_connection
         self.reconnect, self.reconnect_delay = reconnect, reconnect_delay
         self.timing_capacity = timing_capacity
+        self.kernel_stamps = KERNEL_STAMPS if kernel_stamps is None else kernel_stamps
+        self.stamped_reads = 0  # reads timed by the kernel stamp
+        self.fallback_reads = 0  # reads timed after the fact (no or implausible stamp)
 
         self.version: ControllerVersion | None = None
         self.protocol = 1
@@ -130,6 +164,9 @@ class RtdeConnection:
         self._last_stamp: float | None = None
         self._n_since_delivery = 0
         self._pending: list[Event] = []
+        self._stamping = False
+        self._rt_offset = 0
+        self._rt_next = 0
 
     # -- lifecycle --------------------------------------------------------------------------------------
 
@@ -169,6 +206,14 @@ class RtdeConnection:
     def _handshake(self) -> None:
         sock = open_tcp(self.host, self.port, self.timeout)
         sock.settimeout(self.timeout)
+        self._stamping = False
+        if self.kernel_stamps and _ANC:
+            try:
+                sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+                self._stamping = True
+                self._rt_next = 0
+            except OSError as e:
+                log.info("RTDE %s: no kernel receive timestamps (%s)", self.host, e)
         self._sock, self._session, self._pending = sock, RtdeClientSession(), []
         s = self._session
         try:
@@ -245,10 +290,10 @@ class RtdeConnection:
                     raise OSError("not connected")
                 sock.settimeout(max(2.5, 20.0 / max(self.frequency, 1.0)))
                 while not self._closing:
-                    data = sock.recv(65536)
+                    data, arrival = self._recv(sock)
                     if not data:
                         raise OSError("controller closed the RTDE connection")
-                    self._dispatch(self._session.receive_data(data, time.perf_counter_ns()))
+                    self._dispatch(self._session.receive_data(data, arrival))
                     if self._session.state is State.CLOSED:
                         raise OSError("RTDE protocol error")
             except (OSError, RtdeError) as e:
@@ -260,6 +305,26 @@ class RtdeConnection:
                 if not self.reconnect:
                     break
                 self._reconnect_loop()
+
+    def _recv(self, sock: socket.socket) -> tuple[bytes, int]:
+        """One read and its arrival time (perf_counter ns; the kernel's stamp if there is one)."""
+        if not self._stamping:
+            data = sock.recv(65536)
+            return data, time.perf_counter_ns()
+        data, anc, _flags, _addr = sock.recvmsg(65536, _ANC)
+        now = time.perf_counter_ns()
+        for level, kind, raw in anc:
+            if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(raw) >= 16:
+                sec, nsec = struct.unpack_from("qq", raw)
+                if now >= self._rt_next:
+                    self._rt_offset = realtime_offset_ns()
+                    self._rt_next = now + int(STAMP_REFRESH * 1e9)
+                t = sec * 1_000_000_000 + nsec + self._rt_offset
+                if now - 1_000_000_000 < t <= now + 100_000:  # plausible: not ahead, under 1 s old
+                    self.stamped_reads += 1
+                    return data, min(t, now)
+        self.fallback_reads += 1
+        return data, now
 
     def _lost(self) -> None:
         close_quietly(self._sock)
