@@ -46,6 +46,11 @@ class Scenario:
     # looser by default: on a loaded 2-CPU machine the real-time cell misses 100 ms now and then)
     tags: tuple[str, ...] = field(default_factory=tuple)
     known_failure: str | None = None  # a controller gap this scenario shows (the test expects the failure)
+    length: float = 0.3  # m of the standard carry (left TCP along +y)
+    emulator_args: tuple[str, ...] = ()  # extra `urhil emulate` flags (e.g. --depth-sensor)
+    objects: tuple[dict[str, Any], ...] = ()  # scene objects added before the task (control endpoint /objects)
+    pushes: tuple[dict[str, Any], ...] = ()  # {"name": object, **move request}, sent at the trigger
+    obstacles: dict[str, Any] | None = None  # the controller's obstacles section (controller.config)
 
 
 REGISTRY: dict[str, Scenario] = {}

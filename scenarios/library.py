@@ -10,6 +10,7 @@ continuous, the healthy arm's RTDE stream without a gap, no collision.
 from __future__ import annotations
 
 from scenarios import oracles as o
+from scenarios import scene_oracles as so
 from scenarios.base import Scenario, register
 
 CMD_SOCKET = "socket:urhil_cmd"  # the robot program's command socket (controller/driver/urhil_control.script)
@@ -165,3 +166,35 @@ register(Scenario(
     (o.collision_detected(), o.fault_reported("*", {"protective_stop"}), o.both_stopped_within(STOP_MS),
      o.within_limits()),
     task="collide", tags=("safety",)))
+
+
+# -- obstacles (issue #7): a box pushed into the carry's path, the depth sensor on ------------------
+# The carry is 0.7 m (left TCP y -0.45 -> 0.25): the conflict zone of a box under the path (box +
+# 0.15 m safety on both sides) is ~0.35 m long, and a detour needs room for its ramps before and
+# after it. The box is 0.14 x 0.14 x 0.2 m: at the goal the upper arms' inner capsules are 0.32 m
+# either side of the middle, within the safety distance of a 0.2 m wide box (no detour could then
+# return to the goal). It rests on the plate under the path, 0.22 m below the held object (clear),
+# and is pushed up 0.1 m into it mid-carry (0.08 m inside the safety distance).
+BOX = {"name": "box", "shape": "box", "size": [0.07, 0.07, 0.1], "pos": [0.0, -0.1, 0.1], "kinematic": True}
+PUSH_UP = {"name": "box", "waypoints": [{"t": 0.1, "pos": [0.0, -0.1, 0.2]}]}
+HELD_R = 0.03  # m: the carried object, a capsule between the TCPs (controller side only)
+CLEARANCE = 0.10  # m the arms keep from the box in the physics (the controller plans for 0.15 + 0.01)
+
+
+def obstacle_oracles(*, stops: tuple[int, int] = (0, 0), detours: int = 1) -> tuple[o.Oracle, ...]:
+    out = [so.detoured(("local", "global"), detours)] if detours else []
+    return (*out, so.obstacle_stops(*stops), o.no_fault(), o.task_completed(),
+            o.relative_pose_error(REL_MM, REL_DEG, stopped=True), o.within_limits(), o.commands_continuous(),
+            o.no_collision(), so.min_clearance("box", CLEARANCE, HELD_R), o.stream_no_gap("left"),
+            o.stream_no_gap("right"))
+
+
+for name, model in (("obstacle_box_push", "ur10e"), ("obstacle_box_push_cb3", "ur10")):
+    register(Scenario(
+        name,
+        f"A box on the plate under a 0.7 m carry ({model}) is pushed 0.1 m up into its path mid-carry; the depth "
+        "sensor streams clouds, the controller maps them, finds the conflict ahead and splices a local detour "
+        "(the held object lifted over the box) into the running carry: no stop, the relative pose kept, the "
+        "box never touched, the goal reached.",
+        (), obstacle_oracles(), model=model, length=0.7, trigger=0.1, emulator_args=("--depth-sensor",),
+        objects=(BOX,), pushes=(PUSH_UP,), obstacles={"held_radius": HELD_R}, tags=("obstacles",)))

@@ -98,13 +98,14 @@ def both_stopped_within(ms: float, arms: tuple[str, ...] = ("left", "right")) ->
     return Oracle(f"{what} stationary within {ms:.0f} ms", f)
 
 
-def relative_pose_error(max_mm: float, max_deg: float, min_samples: int = 100) -> Oracle:
+def relative_pose_error(max_mm: float, max_deg: float, min_samples: int = 100, stopped: bool = False) -> Oracle:
     """Physics relative pose error over every carry run that ran to its end (undisturbed motion;
-    for faults that do not stop the carry, the motion under the fault)."""
+    for faults that do not stop the carry, the motion under the fault); ``stopped``: also the runs
+    the controller itself stopped along the path (an obstacle), whose stop must keep the pose too."""
     def f(rec) -> Verdict:  # noqa: ANN001
         dps, drs = [], []
         for r in rec.runs:
-            if r.completed and r.label == "carry":
+            if (r.completed or (stopped and getattr(r, "blocked", None) is not None)) and r.label == "carry":
                 _, dp, dr = relative_errors(rec, rec.c.kin, rec.task.rel, r.t_ctrl_start, r.t_ctrl_start + r.t_end)
                 dps.append(dp)
                 drs.append(dr)

@@ -64,6 +64,10 @@ class RunRecord:
     run_starts_ctrl: list[float] = field(default_factory=list)  # left controller time of each run's first cycle
     injected_ctrl: float | None = None  # left controller time of the trigger cycle
     final_q: np.ndarray | None = None
+    # Scene pushes sent: (push spec, controller time bounds of the cell cycle that started the
+    # motion: equal in lockstep; real time: the loop's clock before the request and after the answer).
+    pushes: list[tuple[dict, float, float]] = field(default_factory=list)
+    obstacle_stats: dict[str, Any] = field(default_factory=dict)  # the monitor's and the feed's counts
 
     @property
     def control(self) -> RunRecord:  # relative_errors reads ``emu.control.trace``
@@ -91,13 +95,45 @@ class RunRecord:
         return self.c.sync.clocks[0].to_ctrl(f.news_at)
 
 
-def _controller(emu: EmulatorProcess, lease: SubnetLease, sc: Scenario, clock: str) -> DualArmController:
+def _obstacle_parts(sc: Scenario, lease: SubnetLease, clock: str) -> dict[str, Any]:
+    """The controller's obstacle monitor and cloud feed (built before the cell runs: a lockstep cell
+    runs freely until the controller connects, and building the monitor's models takes wall time)."""
+    if sc.obstacles is None:
+        return {}
+    from controller.config import obstacles_from_dict
+    from controller.perception.feed import CloudFeed
+
+    spec = dict(sc.obstacles)
+    spec.setdefault("cloud", f"{lease.host(2)}:30010")  # the cell's first sensor: the first arm's address
+    ob = obstacles_from_dict(spec, lease.host(2))
+    mon = ob.monitor(dual_cell(sc.model))
+    return {"obstacles": mon, "clouds": CloudFeed(mon, ob.host, ob.port, lockstep=clock == "lockstep",
+                                                  latency=ob.latency), "obstacle_wait": ob.wait}
+
+
+def _cell_file(sc: Scenario, lease: SubnetLease) -> str:
+    """A cell file with the scenario's objects (there from the first cycle: no world rebuild while
+    a lockstep cell runs freely before the controller connects)."""
+    import os
+    import tempfile
+
+    import yaml
+
+    fd, path = tempfile.mkstemp(prefix="urhil-scenario-", suffix=".yaml")
+    with os.fdopen(fd, "w") as f:
+        yaml.safe_dump({"arms": [{"host": lease.host(2)}, {"host": lease.host(3)}],
+                        "objects": [dict(o) for o in sc.objects]}, f)
+    return path
+
+
+def _controller(emu: EmulatorProcess, lease: SubnetLease, sc: Scenario, clock: str,
+                kw: dict[str, Any] | None = None) -> DualArmController:
     kin = CellKinematics(dual_cell(sc.model))
     ls = clock == "lockstep"
     bs = [make_backend("own", name, emu.endpoints[name], index=i, pc_host=lease.host(1), lockstep=ls)
           for i, name in enumerate(ARMS)]
     return DualArmController(bs, kin, emulated=True, auto_unlock=True, record=True, stale_after=sc.stale_after,
-                             lockstep=ls, lockstep_start=LOCKSTEP_START if ls else None)
+                             lockstep=ls, lockstep_start=LOCKSTEP_START if ls else None, **(kw or {}))
 
 
 def _observe(c: DualArmController, rec: RunRecord) -> None:
@@ -129,9 +165,17 @@ def _run_task(sc: Scenario, emu: EmulatorProcess, c: DualArmController, rec: Run
         st = emu.control.status()
         cell_offset = st["arms"]["left"]["time"] - st["cycle"] * st["period"]
 
+    def ctrl_now() -> float:
+        return c.sync.clocks[0].to_ctrl(time.perf_counter())
+
     def inject(t_ctrl: float) -> None:
         rec.injected_at = time.perf_counter()
         rec.injected_ctrl = t_ctrl
+        for p in sc.pushes:  # lockstep: the held cell starts the motion at the cycle in hand (t_ctrl)
+            move = {k: v for k, v in p.items() if k != "name"}
+            lo = t_ctrl if rec.lockstep else ctrl_now()
+            emu.control.move_object(p["name"], **move)
+            rec.pushes.append((dict(p), lo, t_ctrl if rec.lockstep else ctrl_now()))
         specs = [dict(f) for f in sc.faults]
         if rec.lockstep:  # a cycle fixed by the trigger, however long this request takes
             at = round(t_ctrl - cell_offset + INJECT_LEAD, 9)
@@ -170,6 +214,14 @@ def _run_task(sc: Scenario, emu: EmulatorProcess, c: DualArmController, rec: Run
         c.on_cycle = None
         rec.t_task_end = time.perf_counter()
         rec.faults = list(c.supervisor.faults[n_faults:])  # type: ignore[union-attr]
+        if c.obstacles is not None:
+            st = c.obstacles.status
+            rec.obstacle_stats = {"checks": st.checks, "plans": dict(st.plans), "late": st.late,
+                                  "clouds_mapped": len(st.map_s), "stale_q": st.stale_q,
+                                  "feed_taken": c.clouds.taken if c.clouds else 0,
+                                  "feed_late": c.clouds.late if c.clouds else 0,
+                                  "map_ms_median": float(np.median(st.map_s) * 1e3) if st.map_s else None,
+                                  "check_ms_median": float(np.median(st.check_s) * 1e3) if st.check_s else None}
     try:  # trace beyond the end, for the oracles' windows
         if c.pacer is not None:
             c.pacer.advance(1.0, "the trace after the task")
@@ -188,8 +240,9 @@ def execute(sc: Scenario, seed: int = 0, record: str | None = None, viz: bool = 
     """Run ``sc`` and return its record (the emulator is stopped before this returns)."""
     clock = clock or sc.clock
     lease = SubnetLease.acquire()
-    args = ["--model", sc.model, "--boot", "running", "--clock", clock,
-            "--hosts", f"{lease.host(2)},{lease.host(3)}"]
+    cell_file = _cell_file(sc, lease) if sc.objects else None
+    where = ["--config", cell_file] if cell_file else ["--hosts", f"{lease.host(2)},{lease.host(3)}"]
+    args = ["--model", sc.model, "--boot", "running", "--clock", clock, *where, *sc.emulator_args]
     if record:
         args += ["--record", record]
     if viz:
@@ -197,10 +250,11 @@ def execute(sc: Scenario, seed: int = 0, record: str | None = None, viz: bool = 
     emu = None
     c = None
     try:
+        obstacle_kw = _obstacle_parts(sc, lease, clock)
         emu = start(*args)
         emu.control.set_fault_seed(seed)
-        c = _controller(emu, lease, sc, clock)
-        rec = RunRecord(sc, seed, c, standard_carry(c.kin), clock)
+        c = _controller(emu, lease, sc, clock, obstacle_kw)
+        rec = RunRecord(sc, seed, c, standard_carry(c.kin, sc.length), clock)
         _observe(c, rec)
         c.connect()
         _run_task(sc, emu, c, rec)
@@ -216,6 +270,10 @@ def execute(sc: Scenario, seed: int = 0, record: str | None = None, viz: bool = 
                 pass
         if emu is not None:
             emu.stop()
+        if cell_file is not None:
+            import os
+
+            os.unlink(cell_file)
         lease.release()
 
 
@@ -272,7 +330,27 @@ def run(scenario: Scenario | str, seed: int = 0, record: str | None = None, viz:
         "wall_s": round(time.monotonic() - t0, 2), "oracles": verdicts, "error": rec.error,
         "faults": [f"{f.arm}:{f.kind} ({f.detail})" for f in rec.faults],
         "recoveries": rec.result.recoveries if rec.result else 0,
+        **({"obstacles": obstacle_figures(rec)} if sc.obstacles is not None else {}),
     }
+
+
+def obstacle_figures(rec: RunRecord) -> dict[str, Any]:
+    """Replans the loop took (kind, when, how long after the check that found the conflict),
+    obstacle stops, and the monitor's counts."""
+    dt = rec.c.period
+    taken = [x for r in rec.runs for x in r.taken]
+    out: dict[str, Any] = {
+        "replans": {k: sum(1 for x in taken if x[0] == k) for k in ("local", "global", "blocked")},
+        "obstacle_stops": rec.result.obstacle_stops if rec.result else 0,
+        # check -> splice as the loop saw it: trajectory time from the job the worker checked to
+        # the cycle that took the plan (cycles), the wall time between the two, and the splice lead
+        "loop_latency": [{"kind": k, "cycles": round((t_take - t_job) / dt), "wall_ms": round(w * 1e3, 2),
+                          "splice_ahead_ms": round((t_s - t_take) * 1e3, 1)} for k, t_job, t_take, t_s, w in taken],
+        **rec.obstacle_stats,
+    }
+    if rec.result is not None and rec.result.reason:
+        out["reason"] = rec.result.reason
+    return out
 
 
 def format_report(rep: dict[str, Any]) -> str:
@@ -287,4 +365,6 @@ def format_report(rep: dict[str, Any]) -> str:
         lines.append(f"  task error: {rep['error']}")
     for v in rep["oracles"]:
         lines.append(f"  {'ok  ' if v['ok'] else 'FAIL'} {v['name']:<{w}}  {v['figure']}")
+    if "obstacles" in rep:
+        lines.append(f"  obstacles: {rep['obstacles']}")
     return "\n".join(lines)

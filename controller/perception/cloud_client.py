@@ -9,6 +9,9 @@ server closes, a refused connect or a broken stream (``reconnect_delay`` apart),
   disconnected nothing arrives),
 * ``overwritten``: clouds received but replaced by a newer one before ``take()`` got them,
 * ``received``, ``connects``, ``format_errors``.
+
+``on_cloud`` (optional) is called on the client's thread with every cloud received, in order,
+before it becomes ``latest`` (controller.perception.feed keeps the few it needs from it).
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from __future__ import annotations
 import selectors
 import socket
 import threading
+from collections.abc import Callable
 
 from controller.perception.cloud_codec import Cloud, CloudDecoder, CloudFormatError
 
@@ -24,8 +28,9 @@ RECV_SIZE = 1 << 20
 
 class CloudClient:
     def __init__(self, host: str, port: int, reconnect_delay: float = 0.2,
-                 connect_timeout: float = 1.0) -> None:
+                 connect_timeout: float = 1.0, on_cloud: Callable[[Cloud], None] | None = None) -> None:
         self.address = (host, port)
+        self.on_cloud = on_cloud
         self.reconnect_delay = reconnect_delay
         self.connect_timeout = connect_timeout
         self._cond = threading.Condition()
@@ -95,6 +100,8 @@ class CloudClient:
 
     # -- the thread ------------------------------------------------------------------------
     def _publish(self, c: Cloud) -> None:
+        if self.on_cloud is not None:
+            self.on_cloud(c)
         with self._cond:
             if self._last_seq is not None and c.seq > self._last_seq + 1:
                 self.dropped += c.seq - self._last_seq - 1

@@ -42,7 +42,14 @@ interval is 1 ms (MonitorConfig.switch_interval), so a long C call of the worker
 by at most about that (bench/obstacle.py measures the loop's wake-up lateness with and without).
 
 A stop and what follows it (waiting for the obstacle to go, replanning from rest) is the loop's
-business; the monitor keeps checking whatever trajectory it is handed.
+business; the monitor keeps checking whatever trajectory it is handed. `assess(traj, ...)` is the
+blocking question the loop asks between runs ("is this new plan clear from its start, and if not,
+what detour?"): it posts a job without lead and waits for the worker's verdict on it (or runs the
+pass itself when no worker runs).
+
+Clocks: the 10 Hz limit on checks is measured on the wall clock by the worker thread, and on the
+controller time the loop passes (`step(now=t_ctrl)`) in a synchronous (lockstep) run, so a run on
+the virtual clock checks at the same cycles every time.
 """
 
 from __future__ import annotations
@@ -105,6 +112,8 @@ class _Job:
     traj: Trajectory
     t_now: float
     rel: Array | None
+    lead: float | None = None  # None: the monitor's lead (a running trajectory); 0: from rest (assess)
+    posted: float = field(default_factory=time.perf_counter)  # wall time of the post (figures only)
 
 
 @dataclass(frozen=True, eq=False)
@@ -126,6 +135,9 @@ class MonitorStatus:
     late: int = 0  # plans dropped because the loop had passed their splice time
     stale_q: int = 0  # clouds whose time was outside the joint history
     last_plan: Plan | None = None
+    # Plans the loop took: (kind, job's t_now, loop's t when taken, t_splice, wall s from the
+    # job's post to the take); trajectory times of the running trajectory.
+    taken: list[tuple[str, float, float, float, float]] = field(default_factory=list)
     map_s: list[float] = field(default_factory=list)  # per cloud
     check_s: list[float] = field(default_factory=list)  # per check (replanning included)
 
@@ -150,7 +162,9 @@ class ObstacleMonitor:
         # Shared references: each written by one side, read by the other.
         self._job: _Job | None = None
         self._cloud: _Cloud | None = None
-        self._out: tuple[int, Trajectory, Plan] | None = None
+        self._out: tuple[int, _Job, Plan] | None = None
+        self._verdict: tuple[_Job, Plan | None, int] | None = None  # the last check: job, outcome, plan seq
+        self._checked_event = threading.Event()
         self._history: deque[tuple[float, Array]] = deque(maxlen=cfg.history)
         self._cloud_seq = 0
         # Worker-only state.
@@ -198,12 +212,40 @@ class ObstacleMonitor:
             return None
         self._taken = out[0]
         seq, base, plan = out
-        if base is not traj:
+        if base.traj is not traj:
             return None
         if plan.kind != "blocked" and plan.t_splice <= t_now:
             self.status.late += 1  # the worker sees it and splices further ahead next time
             return None
+        self.status.taken.append((plan.kind, base.t_now, float(t_now), plan.t_splice,
+                                  time.perf_counter() - base.posted))
         return plan
+
+    def assess(self, traj: Trajectory, rel: Array | None = None, t: float = 0.0, timeout: float = 5.0,
+               now: float | None = None) -> tuple[bool, Plan | None]:
+        """Check `traj` from trajectory time t (no lead: the arms are at rest there) against the
+        current map and wait for the answer: (checked, plan). checked False: no map yet (or the
+        worker did not answer within `timeout` s of wall time); plan None: the path is clear.
+        Between runs only (it blocks)."""
+        job = _Job(traj, float(t), rel, lead=0.0)
+        self._checked_event.clear()
+        self._job = job
+        if self._thread is None:
+            self.step(force=True, now=now)
+        else:
+            self._wake.set()
+            end = time.monotonic() + timeout
+            while (v := self._verdict) is None or v[0] is not job:
+                left = end - time.monotonic()
+                if left <= 0 or self.error is not None or self.map.snapshot is None:
+                    return False, None
+                self._checked_event.wait(min(left, 0.05))
+                self._checked_event.clear()
+        v = self._verdict
+        if v is None or v[0] is not job:
+            return False, None
+        self._taken = max(self._taken, v[2])  # the answer is handed back here, not by check()
+        return True, v[1]
 
     # --- the worker ----------------------------------------------------------------------------
 
@@ -258,9 +300,11 @@ class ObstacleMonitor:
         f = (t - t0) / (t1 - t0) if t1 > t0 else 1.0
         return q0 + (q1 - q0) * f
 
-    def step(self, force: bool = False) -> Plan | None:
+    def step(self, force: bool = False, now: float | None = None) -> Plan | None:
         """One worker pass: map a new cloud, then check (and replan) if due. Synchronous; the
-        worker thread calls it, tests may too (`force`: ignore the check period)."""
+        worker thread calls it, tests may too (`force`: ignore the check period). `now`: the
+        clock of the check period (a synchronous loop passes controller time; None: the wall
+        clock, monotonic)."""
         cloud = self._cloud
         if cloud is not None and cloud.seq != self._mapped:
             t0 = time.perf_counter()
@@ -274,9 +318,10 @@ class ObstacleMonitor:
         job, snap = self._job, self.map.snapshot
         if job is None or snap is None:
             return None
-        now = time.monotonic()
+        now = time.monotonic() if now is None else now
         changed = snap is not self._checked_map or job.traj is not self._checked
-        if not force and (not changed or now - self._last_check < self.cfg.check_period):
+        # (a clock that went backwards, a new run on controller time after a restart: due)
+        if not force and (not changed or 0.0 <= now - self._last_check < self.cfg.check_period):
             return None  # same map, same trajectory: the same answer; and 10 Hz at most
         self._last_check, self._checked, self._checked_map = now, job.traj, snap
         t0 = time.perf_counter()
@@ -287,7 +332,9 @@ class ObstacleMonitor:
             self.status.plans[plan.kind] += 1
             self.status.last_plan = plan
             self._seq += 1
-            self._out = (self._seq, job.traj, plan)
+            self._out = (self._seq, job, plan)
+        self._verdict = (job, plan, self._seq)
+        self._checked_event.set()
         return plan
 
     def _check(self, job: _Job, snap: MapSnapshot) -> Plan | None:
@@ -298,7 +345,13 @@ class ObstacleMonitor:
         q_now = job.traj.sample(job.t_now)[0]
         self.status.clearance = self.query.clearance(snap, q_now)
         self.status.clearance_t = job.t_now
-        t_s = job.t_now + self.lead
+        if job.lead is not None:  # assess(): from rest, no lead, no lead bookkeeping
+            return self._from_rest(job, snap)
+        # The worker thread: the loop has moved on since it posted the job (the job is renewed
+        # every half check period, and the worker picks it up when it wakes): splice ahead of where
+        # the loop is now (trajectory time runs about as the wall clock). Synchronous: exact.
+        t_base = job.t_now + (time.perf_counter() - job.posted if self._thread is not None else 0.0)
+        t_s = t_base + self.lead
         if t_s >= job.traj.duration:
             return None
         plan = self.replanner.local(snap, job.traj, t_s, job.rel)
@@ -312,7 +365,7 @@ class ObstacleMonitor:
         self.lead = max(self.cfg.lead, 2.0 * (self._plan_s or 0.0), 0.9 * self.lead)
         if plan is None or plan.kind != "blocked":
             return plan
-        t_g = job.t_now + max(self.cfg.global_lead, self.lead)
+        t_g = t_base + max(self.cfg.global_lead, self.lead)
         if self.cfg.use_global and plan.conflict is not None and plan.conflict[0] > 0.0 and t_g < job.traj.duration:
             # The global search splices later: only if the arms are still short of the conflict then.
             if plan.conflict[0] > self._travel(job.traj, t_s, t_g):
@@ -320,6 +373,24 @@ class ObstacleMonitor:
                 if full is not None and full.kind == "global":
                     return full
         return plan
+
+    def _from_rest(self, job: _Job, snap: MapSnapshot) -> Plan | None:
+        """A new plan from rest: clear, a local detour (also with a ramp short enough for a near
+        conflict: at rest a tight bend costs no speed), else the global search (no hurry: the arms
+        wait), else blocked."""
+        plan = self.replanner.local(snap, job.traj, job.t_now, job.rel)
+        if plan is None or plan.kind != "blocked" or plan.conflict is None or plan.conflict[0] <= 0.0:
+            return plan
+        rc = self.replanner.cfg
+        short = max(plan.conflict[0] - rc.pad, 0.03)
+        if short < rc.ramp:
+            near = self.replanner.local(snap, job.traj, job.t_now, job.rel, ramps=(short,))
+            if near is not None and near.kind == "local":
+                return near
+        if not self.cfg.use_global:
+            return plan
+        full = self.replanner.full(snap, job.traj, job.t_now, job.rel)
+        return full if full is not None and full.kind == "global" else plan
 
     def _travel(self, traj: Trajectory, t0: float, t1: float, n: int = 24) -> float:
         """Left-TCP path length between trajectory times t0 and t1."""

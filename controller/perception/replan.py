@@ -318,8 +318,11 @@ class Replanner:
                 worst = min(worst, float(d[flagged].min()))
         return max(self.cfg.margin - worst, 0.0)
 
-    def local(self, snap: MapSnapshot, traj: Trajectory, t_s: float, rel: Array | None = None) -> Plan | None:
-        """Lift the held object over the conflict: None if the path is clear."""
+    def local(self, snap: MapSnapshot, traj: Trajectory, t_s: float, rel: Array | None = None,
+              ramps: Sequence[float] | None = None) -> Plan | None:
+        """Lift the held object over the conflict: None if the path is clear. `ramps`: the ramp
+        lengths to try (default: `ramp` and twice that); from rest a short one fits in front of a
+        near conflict (no speed to carry round a tight bend)."""
         t0 = time.perf_counter()
         tail = self.tail(traj, t_s)
         found = self.conflict(snap, tail)
@@ -332,7 +335,7 @@ class Replanner:
         heights = sorted({min(max(deficit + 0.03, 0.05), self.cfg.max_offset),
                           min(2.0 * deficit + 0.08, self.cfg.max_offset)})
         n = 0
-        for ramp in (self.cfg.ramp, 2.0 * self.cfg.ramp):
+        for ramp in ramps if ramps is not None else (self.cfg.ramp, 2.0 * self.cfg.ramp):
             for h in heights:
                 n += 1
                 d = Detour(_UP, h, ramp)
