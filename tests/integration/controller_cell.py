@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import random
 import socket
+import threading
 
 from controller.dual import DualArmController
 from controller.hal import make_backend
@@ -41,3 +42,25 @@ def controller_for(emu, model: str, backend: str = "own", lockstep: bool = False
     bs = [make_backend(backend, name, emu.endpoints[name], index=i, reverse_base=base, lockstep=lockstep)
           for i, name in enumerate(("left", "right"))]
     return DualArmController(bs, kin, lockstep=lockstep, emulated=True, auto_unlock=True, record=True, **kw)
+
+
+def carry_with_protective_stop(c: DualArmController, emu, task: CarryTask, arm: str,  # noqa: ANN001
+                               after: float = 0.6, **carry_kw):  # noqa: ANN003, ANN201
+    """The standard carry with a protective stop on ``arm`` once the trajectory passes ``after``
+    seconds (injected through the emulator's control endpoint, off the loop's thread); returns
+    the CarryResult after asserting the supervisor named that arm and kind first."""
+    fired = threading.Event()
+
+    def hook(cycle: int, t: float) -> None:
+        if not fired.is_set() and t > after:
+            fired.set()
+            threading.Thread(target=emu.control.safety, args=(arm, "protective_stop")).start()
+
+    c.on_cycle = hook
+    try:
+        res = c.carry([task.goal], rel=task.rel, **carry_kw)
+    finally:
+        c.on_cycle = None
+    assert fired.is_set() and res.faults
+    assert (res.faults[0].arm, res.faults[0].kind) == (arm, "protective_stop")
+    return res

@@ -4,14 +4,13 @@ state pair skew, supervisor stop + recovery, limits on every command, lockstep d
 from __future__ import annotations
 
 import math
-import threading
 
 import numpy as np
 import pytest
 
 from controller.motion import check
 from scenarios.tasks import carry_errors
-from tests.integration.controller_cell import controller_for, standard_carry
+from tests.integration.controller_cell import carry_with_protective_stop, controller_for, standard_carry
 
 MODELS = ["ur10e", "ur10"]
 
@@ -65,19 +64,8 @@ def test_protective_stop_mid_carry_stops_both_and_recovery_completes(start_emula
     try:
         task = standard_carry(c.kin)
         c.move_to(task.q_start)
-        fired = threading.Event()
-
-        def hook(cycle: int, t: float) -> None:
-            if not fired.is_set() and t > 0.6:
-                fired.set()
-                threading.Thread(target=emu.control.safety, args=(arm, "protective_stop")).start()
-
-        c.on_cycle = hook
-        res = c.carry([task.goal], rel=task.rel)
-        c.on_cycle = None
-        assert fired.is_set() and res.faults
+        res = carry_with_protective_stop(c, emu, task, arm)
         f = res.faults[0]
-        assert f.arm == arm and f.kind == "protective_stop"
         print(f"{model}/{arm}: other arm stopped {f.cycles_to_stop:.3f} cycles after the news, "
               f"{f.other_states_between} of its states in between")
         assert f.other_states_between <= 1

@@ -6,7 +6,6 @@ the other (its forwarded trajectory canceled) before the recovery completes the 
 from __future__ import annotations
 
 import math
-import threading
 
 import numpy as np
 import pytest
@@ -18,7 +17,7 @@ from controller.hal.base import PROTECTIVE_STOP_BIT
 from controller.motion import check
 from emulator.arm.motion import ServoJ
 from scenarios.tasks import carry_errors
-from tests.integration.controller_cell import controller_for, standard_carry
+from tests.integration.controller_cell import carry_with_protective_stop, controller_for, standard_carry
 
 MODELS = ["ur10e", "ur10"]
 START_CYCLES = 3  # both arms start within this many control cycles (one cell clock, two RTDE writes)
@@ -110,19 +109,8 @@ def test_protective_stop_mid_forwarded_carry_stops_both(start_emulator, model: s
     try:
         task = standard_carry(c.kin)
         c.move_to(task.q_start)
-        fired = threading.Event()
-
-        def hook(cycle: int, t: float) -> None:
-            if not fired.is_set() and t > 0.6:
-                fired.set()
-                threading.Thread(target=emu.control.safety, args=(arm, "protective_stop")).start()
-
-        c.on_cycle = hook
-        res = c.carry([task.goal], rel=task.rel)
-        c.on_cycle = None
-        assert fired.is_set() and res.faults
+        res = carry_with_protective_stop(c, emu, task, arm)
         f = res.faults[0]
-        assert f.arm == arm and f.kind == "protective_stop"
         k = c.names.index(arm)
         other = 1 - k
         run = next(r for r in res.runs if r.fault is f)
