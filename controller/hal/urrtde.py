@@ -72,6 +72,8 @@ class UrRtdeBackend:
         self._thread: threading.Thread | None = None
         self._hold_thread: threading.Thread | None = None
         self._linked = False
+        self.reconnects = 0  # RTDE receive reconnects made by the poll thread
+        self.gaps: deque[tuple[float, float, float]] = deque(maxlen=100)  # (host, timestamp, dt) of gaps > 50 ms
 
     # -- lifecycle ----------------------------------------------------------------------------------
 
@@ -184,6 +186,7 @@ class UrRtdeBackend:
                 if not connected:
                     time.sleep(0.1)
                     r.reconnect()
+                    self.reconnects += 1
                     continue
                 t = r.getTimestamp()
                 if t == last:
@@ -199,6 +202,8 @@ class UrRtdeBackend:
                     t = t2
             except RuntimeError:
                 continue
+            if last > 0 and t - last > 0.05:
+                self.gaps.append((host, t, t - last))
             last = t
             self._seq += 1
             st = ArmState(self.name, self._seq, t, host, np.array(vals[0]), np.array(vals[1]), np.array(vals[2]),

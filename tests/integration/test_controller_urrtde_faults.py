@@ -1,7 +1,13 @@
 """Faults on one arm of a UR10e cell mid-carry with the ur_rtde backend (controller/hal/urrtde.py,
 SDU's ur_rtde unmodified; the emulator in its own process, as ur_rtde holds the GIL while it
-blocks): a dropped RTDE link, 50 ms of added RTDE latency. Each time the other arm's hold is
-commanded promptly, both arms come to rest (physics trace) and the recovery completes the carry.
+blocks): a dropped RTDE link, 50 ms of added RTDE latency, a protective stop on either arm. Each
+time the other arm's hold is commanded promptly, both arms come to rest (physics trace) and the
+recovery completes the carry.
+
+After a protective stop's recovery further faults may follow (stale: ur_rtde's state getters and
+its script re-upload hold the GIL and stall both poll threads, 100-300 ms on a loaded host; the
+recovery then runs again without a lockout): the run that resumed is the first after the fault's
+run that got a state, not simply the next one (one aborted before its first cycle has no start).
 What ur_rtde itself does across a dropped link (it reconnects by itself) is checked too."""
 
 from __future__ import annotations
@@ -28,11 +34,8 @@ FAULTS = {
     # ur_rtde may see its script stop (control_link, program) before the state shows the stop
     "protective_stop": (None, {"protective_stop", "control_link", "program", "command"}, 0.25),
 }
-# Not yet: ("protective_stop", arm). The hold is prompt (the other arm's servoStop 0.2-2.8 ms after
-# the news, both at rest within 0.16 s), but the recovery fails on most runs: after ur_rtde's script
-# is re-uploaded the faulted arm's states stall (stale 250 ms, again and again) and the joint move
-# back does not complete in 10 recoveries.
-CASES = [("rtde_disconnect", "left"), ("latency_50ms", "right")]
+CASES = [("rtde_disconnect", "left"), ("latency_50ms", "right"), ("protective_stop", "left"),
+         ("protective_stop", "right")]
 
 
 @pytest.mark.parametrize(("fault", "arm"), CASES)
@@ -79,11 +82,13 @@ def test_fault_mid_carry_on_ur_rtde(start_emulator, fault: str, arm: str) -> Non
               f"{f.other_states_between} of its states between; carry with recovery {wall:.1f} s")
         assert f.kind in kinds
         assert f.stopped_at >= f.news_at and f.stopped_at - f.news_at < 0.05
-        assert f.other_states_between <= 2
+        if f.news_seq:  # news in a state (a control-link loss has no controller instant to count from)
+            assert f.other_states_between <= 2
         k_run = next(k for k, r in enumerate(res.runs) if r.fault is f)
-        assert k_run + 1 < len(res.runs)
+        resumed = [r for r in res.runs[k_run + 1:] if r.cycles > 0]
+        assert resumed, "no run after the fault got a state"
         t_stop = c.sync.clocks[k_other].to_ctrl(f.stopped_at)
-        t_resume = res.runs[k_run + 1].t_ctrl_start
+        t_resume = resumed[0].t_ctrl_start
         rest = {a: rest_time(emu.control.trace(a, t_stop - 0.05), t_stop, t_resume) for a in ("left", "right")}
         print(f"ur_rtde {fault}/{arm}: at rest "
               f"{', '.join(f'{a} {(t - t_stop) * 1e3:.0f} ms' if t else f'{a} never' for a, t in rest.items())} "
