@@ -1,5 +1,6 @@
 """Suite-wide test policy: reruns for the real-time controller tests, and how the suite is
-spread over pytest-xdist workers (``.ci/run`` runs ``-n 2 --dist loadgroup``)."""
+spread over pytest-xdist workers (``.ci/run`` runs ``-n 2 --dist loadgroup
+--no-loadscope-reorder``)."""
 
 from __future__ import annotations
 
@@ -32,12 +33,33 @@ REALTIME_MODULES = (
 REALTIME_GROUP = "realtime"
 
 
+# tests/hil is the HIL suite a user runs against an emulated cell or real arms. In a run of the
+# whole suite it would be a duplicate: tests/integration/test_hil_plugin.py runs it whole against
+# an emulated cell under -n 2 (asserting all its tests passed) and against arms given by address.
+# So it is deselected (reported as such) unless a path inside it is named on the command line.
+HIL_SUITE = "tests/hil"
+
+
 def _module(item: pytest.Item) -> str:
     return item.nodeid.split("::", 1)[0]
 
 
+def _names_hil_suite(config: pytest.Config) -> bool:
+    hil = (config.rootpath / HIL_SUITE).resolve()
+    for arg in config.args:
+        path = (config.invocation_params.dir / arg.split("::", 1)[0]).resolve()
+        if path == hil or hil in path.parents:
+            return True
+    return False
+
+
 @pytest.hookimpl(tryfirst=True)  # before xdist turns xdist_group marks into scopes
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    if not _names_hil_suite(config):
+        hil = [item for item in items if _module(item).startswith(HIL_SUITE + "/")]
+        if hil:
+            config.hook.pytest_deselected(items=hil)
+            items[:] = [item for item in items if item not in hil]
     reruns = config.pluginmanager.hasplugin("rerunfailures")
     for item in items:
         module = _module(item)
@@ -45,3 +67,7 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         item.add_marker(pytest.mark.xdist_group(REALTIME_GROUP if realtime else module))
         if realtime and reruns:
             item.add_marker(pytest.mark.flaky(reruns=2, reruns_delay=1))
+    # The real-time group first (a stable sort: modules stay whole and in order), so that with
+    # --no-loadscope-reorder one worker starts on it at once: it is the longest unit of work,
+    # and started last it would run alone at the end.
+    items.sort(key=lambda item: not _module(item).endswith(REALTIME_MODULES))

@@ -48,21 +48,32 @@ def test_power_on_brake_release_and_a_collision_stop(start_emulator, model):
 
         emu.control.move("left", INTO_THE_OTHER_ARM, v=0.5, a=1.0)
         got = wait_for(dash["left"].safetymode, "PROTECTIVE_STOP")
-        t_stop = time.monotonic()
+        t_stop = emu.control.status()["arms"]["left"]["time"]  # the lockout runs on the controller's clock
         assert got == "Safetymode: PROTECTIVE_STOP"
         # The struck arm detects the collision too.
         assert wait_for(dash["right"].safetymode, "PROTECTIVE_STOP") == "Safetymode: PROTECTIVE_STOP"
         with pytest.raises(RuntimeError, match="5s"):
             dash["left"].unlockProtectiveStop()
         assert dash["left"].safetymode() == "Safetymode: PROTECTIVE_STOP"
-        time.sleep(max(0.0, 5.3 - (time.monotonic() - t_stop)))
+        # A loaded host makes the cell lag the wall clock: wait out 5 s of controller time.
+        end = time.monotonic() + 30.0
+        while emu.control.status()["arms"]["left"]["time"] < t_stop + 5.1 and time.monotonic() < end:
+            time.sleep(0.1)
         for d in dash.values():
             d.unlockProtectiveStop()
             assert d.safetymode() == "Safetymode: NORMAL"
             assert d.robotmode() == "Robotmode: RUNNING"
-        # Recovered: the left arm can move back home.
-        emu.control.move("left", [0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0], v=0.5, a=1.0)
-        time.sleep(2.5)
+        # Recovered: the left arm can move back home (and gets there without another stop).
+        home = [0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0]
+        emu.control.move("left", home, v=0.5, a=1.0)
+        end = time.monotonic() + 10.0
+        while time.monotonic() < end:
+            left = emu.control.status()["arms"]["left"]
+            if left["motion_done"] and max(abs(a - b) for a, b in zip(left["q_actual"], home, strict=True)) < 2e-3:
+                break
+            time.sleep(0.05)
+        else:
+            raise AssertionError(f"left arm not home: {left}")
         assert dash["left"].safetymode() == "Safetymode: NORMAL"
     finally:
         for d in dash.values():

@@ -1,7 +1,8 @@
 """Faults through the control endpoint of an emulator process, seen by ur_rtde (the real client).
 
 Timing is measured loosely (shared machine): the exact figures are in tests/faults, on the
-virtual clock.
+virtual clock. Two emulator processes serve the module (booted powered off, booted running);
+each test starts with no fault active and the arm in its booted state.
 """
 
 from __future__ import annotations
@@ -28,14 +29,24 @@ def lag(emu, r, arm: str = "arm0") -> float:
     return float(np.median(out))
 
 
-def start(start_emulator, *extra: str):
-    """One UR10e on a loopback /24 of its own (the fixture leases it); returns it and its address."""
-    emu = start_emulator("--model", "ur10e", "--arms", "1", *extra)
+def start(shared_emulator, *extra: str):
+    """One UR10e on a loopback /24 of its own, shared by the module's tests with the same boot
+    (see ``shared_emulator``); returns it and its address, no fault active, in the booted state."""
+    emu = shared_emulator("--model", "ur10e", "--arms", "1", *extra)
+    emu.control.clear_faults()
+    arm = emu.control.status()["arms"]["arm0"]
+    if "running" in extra and arm["robot_mode"] != "RUNNING" and arm["safety_mode"] == "NORMAL":
+        emu.control.power("arm0", "on")  # an earlier test left it powered down or braked
+        emu.control.power("arm0", "brake_release")
+        wait_for(lambda: emu.control.status()["arms"]["arm0"]["robot_mode"], "RUNNING")
+        arm = emu.control.status()["arms"]["arm0"]
+    assert (arm["robot_mode"], arm["safety_mode"]) == ("RUNNING" if "running" in extra else "POWER_OFF",
+                                                       "NORMAL"), arm
     return emu, emu.endpoints["arm0"]
 
 
-def test_latency_shifts_the_age_of_ur_rtde_data(start_emulator):
-    emu, host = start(start_emulator)
+def test_latency_shifts_the_age_of_ur_rtde_data(shared_emulator):
+    emu, host = start(shared_emulator)
     r = rtde_receive.RTDEReceiveInterface(host, 500.0)
     try:
         before = lag(emu, r)
@@ -52,8 +63,8 @@ def test_latency_shifts_the_age_of_ur_rtde_data(start_emulator):
         r.disconnect()
 
 
-def test_drops_leave_gaps_and_ur_rtde_carries_on(start_emulator):
-    emu, host = start(start_emulator)
+def test_drops_leave_gaps_and_ur_rtde_carries_on(shared_emulator):
+    emu, host = start(shared_emulator)
     r = rtde_receive.RTDEReceiveInterface(host, 500.0)
     p = RTDEProbe(host)
     try:
@@ -73,8 +84,8 @@ def test_drops_leave_gaps_and_ur_rtde_carries_on(start_emulator):
         r.disconnect()
 
 
-def test_a_stall_makes_ur_rtde_time_out_then_it_reconnects(start_emulator):
-    emu, host = start(start_emulator)
+def test_a_stall_makes_ur_rtde_time_out_then_it_reconnects(shared_emulator):
+    emu, host = start(shared_emulator)
     r = rtde_receive.RTDEReceiveInterface(host, 500.0)
     try:
         first = [c["number"] for c in emu.control.fault_connections() if c["channel"] == "rtde"]
@@ -95,8 +106,8 @@ def test_a_stall_makes_ur_rtde_time_out_then_it_reconnects(start_emulator):
         r.disconnect()
 
 
-def test_a_reset_is_seen_as_a_reset(start_emulator):
-    emu, host = start(start_emulator)
+def test_a_reset_is_seen_as_a_reset(shared_emulator):
+    emu, host = start(shared_emulator)
     d = dashboard_client.DashboardClient(host)
     d.connect()
     r = rtde_receive.RTDEReceiveInterface(host, 500.0)
@@ -123,8 +134,8 @@ def test_a_reset_is_seen_as_a_reset(start_emulator):
         r.disconnect()
 
 
-def test_slicing_does_not_break_ur_rtde(start_emulator):
-    emu, host = start(start_emulator, "--boot", "running")
+def test_slicing_does_not_break_ur_rtde(shared_emulator):
+    emu, host = start(shared_emulator, "--boot", "running")
     emu.control.add_fault(kind="slice", channel=["rtde", "dashboard"], size=7, variation=6, seed=2)
     r = rtde_receive.RTDEReceiveInterface(host, 500.0)
     d = dashboard_client.DashboardClient(host)
@@ -132,8 +143,10 @@ def test_slicing_does_not_break_ur_rtde(start_emulator):
     try:
         t0 = r.getTimestamp()
         emu.control.move("arm0", [0.3, -1.4, 1.4, -1.6, -1.5, 0.2], v=1.0, a=2.0)
-        time.sleep(2.0)
-        assert r.getTimestamp() > t0 + 1.0
+        # 1 s of controller time through the sliced stream (a loaded host's cell lags the wall clock)
+        assert wait_for(lambda: r.getTimestamp() > t0 + 1.0, True, 10.0)
+        target = [0.3, -1.4, 1.4, -1.6, -1.5, 0.2]
+        wait_for(lambda: bool(np.max(np.abs(np.subtract(r.getActualQ(), target))) < 0.01), True, 10.0)
         assert np.max(np.abs(np.subtract(r.getActualQ(), [0.3, -1.4, 1.4, -1.6, -1.5, 0.2]))) < 0.01
         assert r.getRobotMode() == 7 and d.robotmode() == "Robotmode: RUNNING"
         assert d.safetystatus() == "Safetystatus: NORMAL"
@@ -150,14 +163,15 @@ def wait_for(fn, want, timeout: float = 5.0):
     return got
 
 
-def test_protective_stop_and_estop_agree_on_every_channel(start_emulator):
-    emu, host = start(start_emulator, "--boot", "running")
+def test_protective_stop_and_estop_agree_on_every_channel(shared_emulator):
+    emu, host = start(shared_emulator, "--boot", "running")
     r = rtde_receive.RTDEReceiveInterface(host, 500.0)
     d = dashboard_client.DashboardClient(host)
     d.connect()
     try:
+        first = max((e["seq"] + 1 for e in emu.control.fault_log()), default=0)  # this test's entries
         emu.control.add_fault(kind="protective_stop", code=153, text="Collision detected (injected)")
-        t_stop = time.monotonic()
+        t_stop = emu.control.status()["arms"]["arm0"]["time"]  # the lockout runs on the controller's clock
         assert wait_for(r.getSafetyMode, 3) == 3
         bits = r.getSafetyStatusBits()
         assert bits & (1 << 2) and not bits & 1
@@ -165,10 +179,11 @@ def test_protective_stop_and_estop_agree_on_every_channel(start_emulator):
         assert d.safetystatus() == "Safetystatus: PROTECTIVE_STOP"
         with pytest.raises(RuntimeError, match="5s"):
             d.unlockProtectiveStop()
-        time.sleep(max(0.0, 5.3 - (time.monotonic() - t_stop)))
+        # A loaded host makes the cell lag the wall clock: wait out 5 s of controller time.
+        assert wait_for(lambda: emu.control.status()["arms"]["arm0"]["time"] > t_stop + 5.1, True, 30.0)
         d.unlockProtectiveStop()
         assert wait_for(r.getSafetyMode, 1) == 1 and d.safetymode() == "Safetymode: NORMAL"
-        log = emu.control.fault_log()
+        log = emu.control.fault_log(since=first)
         assert [e["event"] for e in log] == ["add", "inject", "clear", "remove"]
 
         fid = emu.control.add_fault(kind="robot_estop")

@@ -174,7 +174,9 @@ def test_protective_stop_unlock_reupload_and_reconnect(cell):
     dash.connect()
     with pytest.raises(RuntimeError):
         dash.unlockProtectiveStop()  # within 5 s
-    time.sleep(5.2)
+    # 5 s of controller time (a loaded host's cell lags the wall clock)
+    t_stop = recv["left"].getTimestamp()
+    assert wait_until(lambda: recv["left"].getTimestamp() > t_stop + 5.1, 30.0)
     dash.unlockProtectiveStop()
     dash.disconnect()
     assert wait_until(lambda: not recv["left"].isProtectiveStopped())
