@@ -76,6 +76,8 @@ EXECUTIONS = ("stream", "forward")  # one servo target per cycle | the robots in
 OBSTACLES_FORWARD = ("obstacle replanning needs execution stream: a forwarded trajectory runs on the robots "
                      "and cannot be spliced or stopped along its path mid-run")
 CLEAR_STEP = 0.1  # controller s between checks of a blocked path (one cloud at 10 Hz)
+SEARCH_EVERY = 10  # checks of a blocked path per detour search (the rest: is it clear yet?)
+PAUSES_PER_CYCLE = 10  # lockstep: planner pauses (configurations, candidates) per cell cycle between runs
 
 
 class CycleGuard(CommandGuard):
@@ -538,11 +540,38 @@ class DualArmController:
         in if there is a conflict, waiting (CLEAR_STEP of controller time at a time, the cell
         stepped in lockstep) while the path is blocked; ("", reason) after ``obstacle_wait``."""
         mon = self.obstacles
+        if self.pacer is not None:  # lockstep: the search takes controller time, in bounded chunks
+            pause, mon.replanner.pause = mon.replanner.pause, self._planning_pause()
+            try:
+                return self._clear_wait(traj)
+            finally:
+                mon.replanner.pause = pause
+        return self._clear_wait(traj)
+
+    def _planning_pause(self) -> Callable[[], None]:
+        """Lockstep, between runs: a pause hook that steps the held cell one cycle every
+        PAUSES_PER_CYCLE calls, so a long search from rest (the arms wait at rest) never holds the
+        cell past the emulator's stall limit and still replays (the calls come at fixed points)."""
+        n = [0]
+        pacer = self.pacer
+
+        def pause() -> None:
+            n[0] += 1
+            if n[0] % PAUSES_PER_CYCLE == 0:
+                pacer.step("planning from rest")  # type: ignore[union-attr]
+
+        return pause
+
+    def _clear_wait(self, traj: JointTrajectory) -> tuple[Trajectory, str]:
+        mon = self.obstacles
         waited = 0.0
+        k = 0
         while True:
             self._obstacle_tick()
             st = self.sync.latest(0)
-            checked, plan = mon.assess(traj, None, 0.0, now=st.t_ctrl if st is not None else None)
+            search = k % SEARCH_EVERY == 0  # a detour search about once a second; the cheap check between
+            checked, plan = mon.assess(traj, None, 0.0, now=st.t_ctrl if st is not None else None, search=search)
+            k += 1
             if not checked or plan is None:
                 return traj, ""  # no map yet (nothing seen), or clear
             if plan.tail is not None:

@@ -198,3 +198,22 @@ for name, model in (("obstacle_box_push", "ur10e"), ("obstacle_box_push_cb3", "u
         "box never touched, the goal reached.",
         (), obstacle_oracles(), model=model, length=0.7, trigger=0.1, emulator_args=("--depth-sensor",),
         objects=(BOX,), pushes=(PUSH_UP,), obstacles={"held_radius": HELD_R}, tags=("obstacles",)))
+
+# The stricter variant: a wall lowered into the path (0.14 x 0.14 x 0.6 m, from above the arms
+# down to 0.1 m over the plate) that no local detour can pass (over it: 0.44 m of lift, beyond
+# the 0.4 m the replanner allows), taken away again 2 s later. The arms stop along the path (or
+# take a global detour), wait, re-plan from rest and finish.
+WALL = {"name": "box", "shape": "box", "size": [0.07, 0.07, 0.3], "pos": [0.0, -0.1, 1.05], "kinematic": True}
+WALL_DOWN_UP = {"name": "box", "waypoints": [{"t": 0.15, "pos": [0.0, -0.1, 0.4]}, {"t": 2.0, "pos": [0.0, -0.1, 0.4]},
+                                             {"t": 2.15, "pos": [0.0, -0.1, 1.05]}]}
+for name, model in (("obstacle_wall", "ur10e"), ("obstacle_wall_cb3", "ur10")):
+    register(Scenario(
+        name,
+        f"A wall lowered into the path of a 0.7 m carry ({model}) mid-carry, taken away 2 s later: no local "
+        "detour passes it; the arms stop along the path keeping the relative pose (or take a global detour), "
+        "wait while the path is blocked, re-plan from rest when it clears and finish, never touching it.",
+        (), (so.stopped_or_global(), o.no_fault(), o.task_completed(), o.relative_pose_error(REL_MM, REL_DEG, stopped=True),
+             o.within_limits(), o.commands_continuous(), o.no_collision(), so.min_clearance("box", CLEARANCE, HELD_R),
+             o.stream_no_gap("left"), o.stream_no_gap("right")),
+        model=model, length=0.7, trigger=0.1, emulator_args=("--depth-sensor",), objects=(WALL,),
+        pushes=(WALL_DOWN_UP,), obstacles={"held_radius": HELD_R}, tags=("obstacles",)))

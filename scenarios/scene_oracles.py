@@ -141,4 +141,17 @@ def obstacle_stops(low: int = 0, high: int = 0) -> Oracle:
     return Oracle("no obstacle stop" if high == 0 else f"obstacle stops in {low}..{high}", f)
 
 
-__all__ = ["clearances", "detoured", "min_clearance", "object_paths", "obstacle_stops"]
+def stopped_or_global() -> Oracle:
+    """A path no local detour passes: the carry stopped along the path at least once, or took a
+    global detour; never a local one."""
+    def f(rec) -> Verdict:  # noqa: ANN001
+        kinds = [p.kind for r in _carry_runs(rec) for p in r.detours]
+        n = rec.result.obstacle_stops if rec.result is not None else 0
+        ok = (n >= 1 or "global" in kinds) and "local" not in kinds
+        return Verdict(ok, f"{n} obstacle stops, detours: {', '.join(kinds) or 'none'} (want a stop or a global "
+                       "detour, no local one)")
+
+    return Oracle("stopped or detoured globally", f)
+
+
+__all__ = ["clearances", "detoured", "min_clearance", "object_paths", "obstacle_stops", "stopped_or_global"]

@@ -10,10 +10,17 @@ Placement: one Pinocchio forward-kinematics pass per configuration (CellKinemati
 data, so a geometry belongs to one thread, like the CellKinematics it is given), then each
 capsule's two end points in world. Everything downstream (self-filter, coal distance, brute
 force in the tests) works from those segments: (K, 2, 3) end points and (K,) radii.
+
+`self_clearance(seg)`: the smallest surface distance between capsules the physics lets collide
+with each other (a replanned path must not drive an arm into itself or the other arm): within an
+arm the links at least two apart in the chain (MuJoCo skips parent-child contacts; models.mjcf
+excludes base-upper arm), between the arms every pair; the held object is left out (it touches
+both wrists by construction).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -73,6 +80,7 @@ class ArmGeometry:
                 caps.append(Capsule(f"{a.name}_{link}_c{k}", a.index, model.getFrameId(prefix + link),
                                     np.array([x0, y0, z0]), np.array([x1, y1, z1]), r))
         self.arm_capsules: tuple[Capsule, ...] = tuple(caps)
+        self.self_pairs = self._collision_pairs(kin, caps)
         self.labels: tuple[str, ...] = tuple(c.label for c in caps) + (("held",) if held else ())
         self.radii: Array = np.array([c.radius for c in caps] + ([held.radius] if held else []))
         self.owner: Array = np.array([c.arm for c in caps] + ([-1] if held else []), dtype=int)
@@ -92,6 +100,30 @@ class ArmGeometry:
 
     def __len__(self) -> int:
         return len(self.labels)
+
+    @staticmethod
+    def _collision_pairs(kin: CellKinematics, caps: list[Capsule]) -> Array:
+        """(P, 2) capsule indices the physics collides: see the module docstring."""
+        link = []  # chain index per capsule: base -1, shoulder 0 ... wrist 3 5
+        for c in caps:
+            a = kin.arms[c.arm]
+            names = get_params(a.params.name).link_names
+            link.append(-1 if c.label.endswith("_base") else
+                        names.index(c.label[len(a.name) + 1:].rsplit("_c", 1)[0]))
+        out = []
+        for i in range(len(caps)):
+            for j in range(i + 1, len(caps)):
+                if caps[i].arm != caps[j].arm:
+                    out.append((i, j))
+                elif abs(link[i] - link[j]) >= 2 and {link[i], link[j]} != {-1, 1}:
+                    out.append((i, j))
+        return np.array(out, dtype=int).reshape(-1, 2)
+
+    def self_clearance(self, seg: Array) -> float:
+        """Smallest surface distance between colliding capsule pairs of placed segments (m)."""
+        i, j = self.self_pairs[:, 0], self.self_pairs[:, 1]
+        d = segment_segment_distance(seg[i], seg[j]) - self.radii[i] - self.radii[j]
+        return float(d.min()) if len(d) else math.inf
 
     def place(self, q_all: Sequence[float] | Array) -> Array:
         """(K, 2, 3): both end points of every capsule in world at q_all (12 joints)."""
@@ -114,6 +146,36 @@ class ArmGeometry:
         n = float(np.linalg.norm(d))
         ins = min(self.held.inset, 0.49 * n) / n if n > 0 else 0.0
         return np.concatenate([arms, np.array([[a + d * ins, b - d * ins]])])
+
+
+def segment_segment_distance(s1: Array, s2: Array) -> Array:
+    """(P,): distance between paired segments s1[k], s2[k] ((P, 2, 3) each): the closest points
+    of two segments (clamped parameters, the textbook case analysis), vectorised."""
+    p1, p2 = s1[:, 0], s2[:, 0]
+    d1, d2 = s1[:, 1] - p1, s2[:, 1] - p2
+    r = p1 - p2
+    a = np.einsum("kd,kd->k", d1, d1)
+    e = np.einsum("kd,kd->k", d2, d2)
+    f = np.einsum("kd,kd->k", d2, r)
+    c = np.einsum("kd,kd->k", d1, r)
+    b = np.einsum("kd,kd->k", d1, d2)
+    denom = a * e - b * b
+    eps = 1e-12
+    # s on the first segment for the lines' closest points (parallel: any, take 0), clamped
+    s = np.where(denom > eps, np.clip((b * f - c * e) / np.where(denom > eps, denom, 1.0), 0.0, 1.0), 0.0)
+    t = np.where(e > eps, (b * s + f) / np.where(e > eps, e, 1.0), 0.0)
+    # t outside [0, 1]: clamp it and recompute s for that end point
+    t_lo, t_hi = t < 0.0, t > 1.0
+    t = np.clip(t, 0.0, 1.0)
+    s = np.where(t_lo, np.clip(-c / np.where(a > eps, a, 1.0), 0.0, 1.0), s)
+    s = np.where(t_hi, np.clip((b - c) / np.where(a > eps, a, 1.0), 0.0, 1.0), s)
+    # degenerate segments: the second a point (t = 0, s from its projection), the first a point
+    s = np.where(e <= eps, np.clip(-c / np.where(a > eps, a, 1.0), 0.0, 1.0), s)
+    t = np.where(a <= eps, np.clip(f / np.where(e > eps, e, 1.0), 0.0, 1.0), t)
+    s = np.where(a > eps, s, 0.0)
+    t = np.where(e > eps, t, 0.0)
+    gap = (p1 + d1 * s[:, None]) - (p2 + d2 * t[:, None])
+    return np.sqrt(np.einsum("kd,kd->k", gap, gap))
 
 
 def point_segment_distance2(points: Array, seg: Array) -> Array:

@@ -114,6 +114,7 @@ class _Job:
     rel: Array | None
     lead: float | None = None  # None: the monitor's lead (a running trajectory); 0: from rest (assess)
     posted: float = field(default_factory=time.perf_counter)  # wall time of the post (figures only)
+    search: bool = True  # assess(): look for a detour (False: the conflict check alone)
 
 
 @dataclass(frozen=True, eq=False)
@@ -222,12 +223,13 @@ class ObstacleMonitor:
         return plan
 
     def assess(self, traj: Trajectory, rel: Array | None = None, t: float = 0.0, timeout: float = 5.0,
-               now: float | None = None) -> tuple[bool, Plan | None]:
+               now: float | None = None, search: bool = True) -> tuple[bool, Plan | None]:
         """Check `traj` from trajectory time t (no lead: the arms are at rest there) against the
         current map and wait for the answer: (checked, plan). checked False: no map yet (or the
         worker did not answer within `timeout` s of wall time); plan None: the path is clear.
-        Between runs only (it blocks)."""
-        job = _Job(traj, float(t), rel, lead=0.0)
+        `search` False: the conflict check alone (a blocked plan, no detour searched; cheap, for
+        waiting on a path to clear). Between runs only (it blocks)."""
+        job = _Job(traj, float(t), rel, lead=0.0, search=search)
         self._checked_event.clear()
         self._job = job
         if self._thread is None:
@@ -377,7 +379,9 @@ class ObstacleMonitor:
     def _from_rest(self, job: _Job, snap: MapSnapshot) -> Plan | None:
         """A new plan from rest: clear, a local detour (also with a ramp short enough for a near
         conflict: at rest a tight bend costs no speed), else the global search (no hurry: the arms
-        wait), else blocked."""
+        wait), else blocked. Without `search`: the conflict check alone."""
+        if not job.search:
+            return self.replanner.blocked(snap, job.traj, job.t_now)
         plan = self.replanner.local(snap, job.traj, job.t_now, job.rel)
         if plan is None or plan.kind != "blocked" or plan.conflict is None or plan.conflict[0] <= 0.0:
             return plan

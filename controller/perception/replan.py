@@ -69,6 +69,8 @@ class ReplanConfig:
     eef_step: float = 2 * DEFAULT_EEF_STEP  # m between the detour's IK waypoints (half the cost of 5 mm)
     rel_tol: float = 1e-4  # m / rad: the splice state must hold the carry's relative pose this well
     tail_dt: float = 0.01  # s between samples of the remaining trajectory (2.5 mm at 0.25 m/s)
+    self_margin: float = 0.005  # m a detour keeps between capsules the physics collides (an arm with
+    # itself or the other arm; some wrist pairs are only ~2.5 cm apart on any UR10 path)
 
     @property
     def margin(self) -> float:
@@ -222,10 +224,15 @@ class Replanner:
         return c0, c1, idx[bad]
 
     def path_clear(self, snap: MapSnapshot, waypoints: Array) -> bool:
-        """The margin check about every check_every m (waypoints are <= eef_step apart), and the last."""
+        """The margin check about every check_every m (waypoints are <= eef_step apart), and the
+        last; also the arms against themselves and each other (a detour sideways or down can fold
+        a wrist into its upper arm: the physics stops that arm)."""
         stride = max(1, round(self.cfg.check_every / self.cfg.eef_step))
+        geo = self.query.geometry
         for i in [*range(0, len(waypoints), stride), len(waypoints) - 1]:
             if self.query.any_conflict(snap, waypoints[i], self.cfg.margin):
+                return False
+            if geo.self_clearance(geo.place(waypoints[i])) < self.cfg.self_margin:
                 return False
             self.pause()
         return True
@@ -317,6 +324,15 @@ class Replanner:
                 d = self.query.per_capsule(snap, tail.knots[i], flagged)
                 worst = min(worst, float(d[flagged].min()))
         return max(self.cfg.margin - worst, 0.0)
+
+    def blocked(self, snap: MapSnapshot, traj: Trajectory, t_s: float) -> Plan | None:
+        """The conflict check alone (no detour is searched): None if the path is clear, else a
+        "blocked" plan naming the conflict."""
+        t0 = time.perf_counter()
+        found = self.conflict(snap, self.tail(traj, t_s))
+        if found is None:
+            return None
+        return Plan("blocked", t_s, None, None, found[:2], 0, time.perf_counter() - t0, "path blocked (not searched)")
 
     def local(self, snap: MapSnapshot, traj: Trajectory, t_s: float, rel: Array | None = None,
               ramps: Sequence[float] | None = None) -> Plan | None:
