@@ -16,6 +16,12 @@ takes a common host instant T, maps it into each arm's controller time and inter
 arm's joints there (linear between the bracketing packages; past the newest, extrapolated with
 its qd for at most ``max_extrapolate`` cycles). ``latest_pair()`` uses the newest instant every
 arm has reached. An arm whose newest state is older than ``stale_cycles`` cycles is stale.
+
+A restarted stream (an arm's timestamp going back: a new connection to a restarted controller,
+whose clock starts again near its boot) drops that arm's history and, on the host clock, its clock
+estimate: the old offset is off by the restart and its lower envelope would hold the old fit for a
+whole window. A reconnect to a controller that kept running keeps its timestamps increasing and
+keeps the estimate. (Lockstep's fixed offsets are set when the loop starts, so they stay.)
 The condition variable only wakes the control loop; readers never take it.
 """
 
@@ -154,16 +160,20 @@ class StateSync:
         self.cond = threading.Condition()
         self.links = [True for _ in self.arms]
         self.updates = 0
+        self.clock_resets = 0
         self.cycle_t = [float("-inf") for _ in self.arms]  # lockstep: newest cycle end per arm
 
     # -- writers (receive threads) -----------------------------------------------------------------
 
     def on_state(self, st: ArmState) -> None:
         i = self.index[st.arm]
-        self.clocks[i].add(st.t_ctrl, st.t_host)
         h = self._hist[i]
         if h and st.t_ctrl <= h[-1].t_ctrl:  # a reconnect restarted the stream: forget the old
             h = ()
+            if isinstance(self.clocks[i], ClockEstimator):
+                self.clocks[i] = ClockEstimator()
+                self.clock_resets += 1
+        self.clocks[i].add(st.t_ctrl, st.t_host)
         self._hist[i] = (h + (st,))[-HISTORY:]
         self.links[i] = True
         with self.cond:

@@ -52,6 +52,28 @@ def test_a_restarted_stream_replaces_the_history() -> None:
     assert len(sync.history("left")) == 1 and sync.latest("left").q[0] == 0.7  # type: ignore[union-attr]
 
 
+def test_a_restarted_controller_clock_resets_that_arms_estimate() -> None:
+    """Right's controller restarts (timestamps from 60 s again, host time runs on): its states are
+    fresh at once, with the new offset; left's estimate is kept."""
+    sync = StateSync(["left", "right"], [0.002, 0.002])
+    for k in range(500):
+        sync.on_state(state("left", k + 1, 100 + k * 0.002, 10 + k * 0.002 + 1e-4, 0.0))
+        sync.on_state(state("right", k + 1, 100 + k * 0.002, 10 + k * 0.002 + 1e-4, 0.0))
+    left_clock = sync.clocks[0]
+    for k in range(500, 560):  # right's clock restarted at 60 s
+        sync.on_state(state("left", k + 1, 100 + k * 0.002, 10 + k * 0.002 + 1e-4, 0.0))
+        sync.on_state(state("right", k + 1, 60 + (k - 500) * 0.002, 10 + k * 0.002 + 1e-4, 0.0))
+    now = 10 + 559 * 0.002 + 2e-4
+    assert sync.clock_resets == 1 and sync.clocks[0] is left_clock
+    assert abs(sync.clocks[1].to_host(60 + 59 * 0.002) - (10 + 559 * 0.002 + 1e-4)) < 1e-6
+    t = sync.common_instant()
+    assert t is not None
+    p = sync.pair(t, now=now)
+    assert p is not None and p.stale == (False, False)
+    assert abs(sync.age(1, now)) < 1e-3  # without the reset: -40 s (the old offset)
+    assert abs(p.t_ctrl[1] - (60 + 59 * 0.002)) < 1e-6
+
+
 def test_a_latency_step_stays_visible_as_age() -> None:
     """1 s of 50 ms added latency (a quarter of the window): the envelope keeps the clean
     offset, so the delayed states look 50 ms old (stale) instead of fresh."""
