@@ -1,4 +1,4 @@
-"""Faults on one arm of a UR10e cell mid-carry with the ur_rtde backend (controller/hal/urrtde.py,
+"""Faults on one arm of a UR10e cell (a protective stop on a UR10 cell too) mid-carry with the ur_rtde backend (controller/hal/urrtde.py,
 SDU's ur_rtde unmodified; the emulator in its own process, as ur_rtde holds the GIL while it
 blocks): a dropped RTDE link, 50 ms of added RTDE latency, a protective stop on either arm. Each
 time the other arm's hold is commanded promptly, both arms come to rest (physics trace) and the
@@ -34,15 +34,15 @@ FAULTS = {
     # ur_rtde may see its script stop (control_link, program) before the state shows the stop
     "protective_stop": (None, {"protective_stop", "control_link", "program", "command"}, 0.25),
 }
-CASES = [("rtde_disconnect", "left"), ("latency_50ms", "right"), ("protective_stop", "left"),
-         ("protective_stop", "right")]
+CASES = [("rtde_disconnect", "left", "ur10e"), ("latency_50ms", "right", "ur10e"), ("protective_stop", "left", "ur10e"),
+         ("protective_stop", "right", "ur10e"), ("protective_stop", "left", "ur10"), ("protective_stop", "right", "ur10")]
 
 
-@pytest.mark.parametrize(("fault", "arm"), CASES)
-def test_fault_mid_carry_on_ur_rtde(start_emulator, fault: str, arm: str) -> None:
+@pytest.mark.parametrize(("fault", "arm", "model"), CASES)
+def test_fault_mid_carry_on_ur_rtde(start_emulator, fault: str, arm: str, model: str) -> None:
     spec, kinds, stale_after = FAULTS[fault]
-    emu = start_emulator("--model", "ur10e", "--boot", "running")
-    c = controller_for(emu, "ur10e", backend="ur_rtde", stale_after=stale_after)
+    emu = start_emulator("--model", model, "--boot", "running")
+    c = controller_for(emu, model, backend="ur_rtde", stale_after=stale_after)
     c.connect()
     try:
         task = standard_carry(c.kin)
