@@ -17,6 +17,13 @@ Faults, as ur_rtde 1.6.5 handles them: a dropped RTDE link -- ur_rtde reconnects
 by itself (the servoJ in flight blocks for the reconnect, ~0.25 s) and its script keeps running;
 a protective stop stops the script (``isProgramRunning`` false): ``write`` checks that first, as a
 servoJ sent to a stopped script busy-waits (GIL held) for up to ~1 s before it returns False.
+Its recovery (unlock, ``stopScript`` + ``reuploadScript``, replan) keeps the same RTDE sessions and
+timestamps (no receive reconnect: ``reconnects`` stays 0); what follows it on a loaded host is late
+states, not a broken clock: the re-upload holds the GIL 100-170 ms (both poll threads wait), and
+an emulator on a loaded 2-core host ran up to ~170 ms behind its cycle grid around then (or
+re-anchored it after a 250 ms stall), so the supervisor may see ``stale`` a few more times and
+recover again (no lockout then).
+``gaps`` keeps the timestamp jumps over 50 ms for such post-mortems.
 
 ur_rtde's calls hold the GIL while they block (socket writes, the control interface's waits for
 its script): everything here is one short call per cycle, and the slow ones (upload, stop,
