@@ -1,6 +1,14 @@
 """Obstacle awareness (issue #7): map update, distance query, local vs global replan, CPU share.
 
     python bench/obstacle.py [--reps 20] [--seconds 8]
+    python bench/obstacle.py --scenarios 3 [--clock lockstep|realtime]
+
+The second form runs the issue #7 scenarios (scenarios/library.py: obstacle_box_push on UR10e,
+obstacle_box_push_cb3 on UR10, obstacle_wall, obstacle_wall_cb3) N times each on the emulator
+process and prints, per scenario: wall time, detours and stops, the local replan time as the loop
+saw it (from the check that found the conflict to the cycle that took the plan: cycles of
+trajectory time, and wall time), the splice lead left, and the minimum clearance of the arms and
+the held object to the box in the physics.
 
 Scene: the standard carry (UR10 pair, left TCP 0.7 m along +y, a 3 cm held object between the
 TCPs), a box on the plate under the held object's path; synthetic depth clouds from a camera in
@@ -59,11 +67,50 @@ def timed(f, n: int) -> list[float]:  # noqa: ANN001
     return out
 
 
+def scenarios(n: int, clock: str | None) -> None:
+    import logging
+
+    from scenarios.base import get
+    from scenarios.library import HELD_R
+    from scenarios.runner import evaluate, execute
+    from scenarios.scene_oracles import clearances
+
+    logging.disable(logging.WARNING)  # TOP-RA's per-candidate warnings
+    for name in ("obstacle_box_push", "obstacle_box_push_cb3", "obstacle_wall", "obstacle_wall_cb3"):
+        sc = get(name)
+        walls, cycles, wall_ms, ahead, clear, plans, stops, passed = [], [], [], [], [], [], [], 0
+        for _ in range(n):
+            t0 = time.perf_counter()
+            rec = execute(sc, 0, clock=clock)
+            walls.append(time.perf_counter() - t0)
+            passed += all(v["ok"] for v in evaluate(rec))
+            dt = rec.c.period
+            for r in rec.runs:
+                for kind, t_job, t_take, t_s, w in r.taken:
+                    if kind == "local":
+                        cycles.append(round((t_take - t_job) / dt))
+                        wall_ms.append(w)
+                        ahead.append(t_s - t_take)
+            plans.append(sum(len(r.detours) for r in rec.runs))
+            stops.append(rec.result.obstacle_stops if rec.result else -1)
+            clear.append(clearances(rec, "box", HELD_R)[0])
+        print(f"{name} ({sc.model}, {clock or sc.clock}, {n} runs, {passed} passed): wall {summary(walls, ' s')}")
+        print(f"  detours per run {plans}, obstacle stops per run {stops}; min clearance to the box "
+              f"{summary(clear, ' mm', 1e3)}")
+        print(f"  local replan, check -> splice as the loop saw it: {summary(cycles, ' cycles')}; "
+              f"wall {summary(wall_ms, ' ms', 1e3)}; splice lead left {summary(ahead, ' ms', 1e3)}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--reps", type=int, default=20, help="local replans per splice time (global: a quarter)")
     ap.add_argument("--seconds", type=float, default=6.0, help="each real-time run for the CPU share")
+    ap.add_argument("--scenarios", type=int, default=0, metavar="N", help="run the obstacle scenarios N times each")
+    ap.add_argument("--clock", choices=["lockstep", "realtime"], default=None, help="--scenarios: the cell's clock")
     args = ap.parse_args()
+    if args.scenarios:
+        scenarios(args.scenarios, args.clock)
+        return
 
     kin = CellKinematics(dual_cell("ur10"))
     limits = JointLimits.for_cell(kin.cell)

@@ -253,7 +253,11 @@ class DualArmController:
             from controller.forward import run_forward
 
             return run_forward(self, traj)  # type: ignore[arg-type]
-        return self._loop(traj, sup, sync, bs, dt, rel)
+        try:
+            return self._loop(traj, sup, sync, bs, dt, rel)
+        finally:
+            if self.obstacles is not None:  # the run is over, however it ended: nothing left to check
+                self.obstacles.idle()
 
     def _lockstep_hold(self) -> None:
         """Lockstep: hold the clock before reading the state a plan starts from (the cycle in hand)."""
@@ -460,12 +464,15 @@ class DualArmController:
         while True:
             traj, marks = self.plan_carry(targets, rel, tcp_speed)
             run_traj: Trajectory = traj
+            start_plan = None
             if self.obstacles is not None:
-                run_traj, why = self._clear_start(traj)
+                run_traj, why, start_plan = self._clear_start(traj)
                 if why:
                     return CarryResult(False, runs, faults, recoveries, stops, why)
             r = self.run(run_traj, rel)
             r.label = "carry"
+            if start_plan is not None:  # the detour planned from rest comes first
+                r.detours.insert(0, start_plan)
             runs.append(r)
             if r.completed:
                 return CarryResult(True, runs, faults, recoveries, stops)
@@ -535,10 +542,11 @@ class DualArmController:
             self.clouds.poll(st.t_ctrl)
         self.obstacles.record(st.t_ctrl, self.q())
 
-    def _clear_start(self, traj: JointTrajectory) -> tuple[Trajectory, str]:
-        """A carry plan from rest checked against the map: (what to run, "") with a detour spliced
-        in if there is a conflict, waiting (CLEAR_STEP of controller time at a time, the cell
-        stepped in lockstep) while the path is blocked; ("", reason) after ``obstacle_wait``."""
+    def _clear_start(self, traj: JointTrajectory) -> tuple[Trajectory, str, Any]:
+        """A carry plan from rest checked against the map: (what to run, "", the detour's plan or
+        None) with a detour spliced in if there is a conflict, waiting (CLEAR_STEP of controller
+        time at a time, the cell stepped in lockstep) while the path is blocked; (traj, reason,
+        None) after ``obstacle_wait``."""
         mon = self.obstacles
         if self.pacer is not None:  # lockstep: the search takes controller time, in bounded chunks
             pause, mon.replanner.pause = mon.replanner.pause, self._planning_pause()
@@ -562,7 +570,7 @@ class DualArmController:
 
         return pause
 
-    def _clear_wait(self, traj: JointTrajectory) -> tuple[Trajectory, str]:
+    def _clear_wait(self, traj: JointTrajectory) -> tuple[Trajectory, str, Any]:
         mon = self.obstacles
         waited = 0.0
         k = 0
@@ -573,11 +581,11 @@ class DualArmController:
             checked, plan = mon.assess(traj, None, 0.0, now=st.t_ctrl if st is not None else None, search=search)
             k += 1
             if not checked or plan is None:
-                return traj, ""  # no map yet (nothing seen), or clear
+                return traj, "", None  # no map yet (nothing seen), or clear
             if plan.tail is not None:
-                return SplicedTrajectory.splice(traj, plan.t_splice, plan.tail), ""
+                return SplicedTrajectory.splice(traj, plan.t_splice, plan.tail), "", plan
             if waited >= self.obstacle_wait:
-                return traj, f"obstacle: path blocked for {waited:.1f} s ({plan.reason})"
+                return traj, f"obstacle: path blocked for {waited:.1f} s ({plan.reason})", None
             if self.pacer is not None:
                 self.pacer.advance(CLEAR_STEP, "waiting for the path to clear")
             else:

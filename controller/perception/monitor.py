@@ -243,11 +243,17 @@ class ObstacleMonitor:
                     return False, None
                 self._checked_event.wait(min(left, 0.05))
                 self._checked_event.clear()
+        if self._job is job:  # answered (or not): the worker must not search it again on every new map
+            self._job = None
         v = self._verdict
         if v is None or v[0] is not job:
             return False, None
         self._taken = max(self._taken, v[2])  # the answer is handed back here, not by check()
         return True, v[1]
+
+    def idle(self) -> None:
+        """The loop's run ended: nothing to check until the next check() or assess()."""
+        self._job = None
 
     # --- the worker ----------------------------------------------------------------------------
 
