@@ -1,7 +1,8 @@
 """``urhil control``, ``urhil status`` and ``urhil demo`` (registered into the urhil CLI).
 
     urhil control --config cell.yaml home        # both arms to the home configuration
-    urhil control --config cell.yaml carry       # the standard bimanual carry (0.3 m along +y)
+    urhil control --config cell.yaml carry       # the standard bimanual carry (0.3 m along +y); with an
+                                                 # obstacles section: mapped, detoured, stopped if blocked
     urhil status --config cell.yaml              # per arm: links, modes, program, RTDE rate, ...
     urhil demo                                   # the main job on two embedded emulated arms
 """
@@ -68,6 +69,10 @@ def _control(args: argparse.Namespace) -> int:
         for f in res.faults:
             print(f"fault on {f.arm}: {f.kind} ({f.detail}); other arm stopped {f.cycles_to_stop:.2f} cycles later")
         print(f"carry: {'done' if res.completed else 'not completed'} after {res.recoveries} recoveries")
+        if c.obstacles is not None:  # the cell file's obstacles section (controller/config.py)
+            kinds = [p.kind for r in res.runs for p in r.detours]
+            print(f"obstacles: {len(kinds)} detours ({', '.join(kinds) or 'none'}), {res.obstacle_stops} stops"
+                  + (f"; {res.reason}" if res.reason else ""))
         return 0 if res.completed else 1
     finally:
         c.close()
