@@ -46,6 +46,7 @@ from numpy.typing import NDArray
 
 from controller.hal.base import ArmBackend, HalError
 from controller.kinematics import CellKinematics, Tcp, inv_transform, pose_error
+from controller.lockstep import Pacer
 from controller.motion import (
     CartesianPathError,
     CommandGuard,
@@ -60,9 +61,8 @@ from controller.motion import (
     tcp_speed_cap,
 )
 from controller.motion.cartesian import DEFAULT_TCP_SPEED
-from controller.motion.trajectory import Trajectory
-from controller.lockstep import Pacer
 from controller.motion.splice import SplicedTrajectory
+from controller.motion.trajectory import Trajectory
 from controller.state import StateSync
 from controller.supervisor import Confirm, Fault, Supervisor
 
@@ -350,7 +350,7 @@ class DualArmController:
             rate = min(max(0.0, min(s.speed for s in sts)), 1.0)  # type: ignore[union-attr]
             t = (res.t_end if res.cycles else 0.0) + k * dt * rate
             if hooks is not None:  # obstacles: map, check; a detour spliced in, or a stop along the path
-                nxt = hooks.cycle(ref, np.concatenate([sts[0].q, sts[1].q]), traj, t)  # type: ignore[union-attr]
+                nxt = hooks.cycle(ref, np.concatenate([sts[0].q, sts[1].q]), traj, t)
                 if nxt is not traj:
                     traj, end = nxt, nxt.duration + SETTLE_CYCLES * dt
             q, qd, _ = traj.sample(t)
