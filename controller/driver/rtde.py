@@ -28,6 +28,7 @@ at its maximum and the client delivers every ``divisor``-th package (it still ti
 from __future__ import annotations
 
 import logging
+import os
 import socket
 import struct
 import sys
@@ -63,7 +64,8 @@ _E = TypeVar("_E")
 RTDE_PORT = 30004
 SO_TIMESTAMPNS = 35  # Linux (asm-generic/socket.h); the socket module does not name it
 STAMP_REFRESH = 1.0  # s between re-measurements of the wall-clock -> perf_counter offset
-KERNEL_STAMPS = sys.platform.startswith("linux")  # the default; bench/pair_skew.py switches it
+# the default (bench/pair_skew.py switches it; URHIL_RTDE_KERNEL_STAMPS=0 turns it off)
+KERNEL_STAMPS = sys.platform.startswith("linux") and os.environ.get("URHIL_RTDE_KERNEL_STAMPS", "1") != "0"
 _ANC = socket.CMSG_SPACE(16) if hasattr(socket, "CMSG_SPACE") else 0  # one struct timespec
 
 
