@@ -21,6 +21,7 @@ REALTIME_MODULES = (
     "tests/integration/test_controller_forward.py",
     "tests/integration/test_controller_urrtde_faults.py",
     "tests/integration/test_state_skew.py",
+    "tests/integration/test_obstacles_realtime.py",
 )
 
 # xdist groups (used by --dist loadgroup; without xdist the marks do nothing):
