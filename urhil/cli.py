@@ -50,6 +50,8 @@ def _emulate(args: argparse.Namespace) -> int:
         if args.depth_sensor:
             cfgmod.add_sensors(cfg, [_depth_flags(args)], "--depth-sensor")
         cell = Cell(cfg)
+        if args.lockstep_stall is not None and hasattr(cell.clock, "stall_timeout"):
+            cell.clock.stall_timeout = args.lockstep_stall
         cell.start_servers()
         capture_done = capture_cli.on_emulate(cell, args)  # --capture DIR
     except cfgmod.ConfigError as e:
@@ -141,6 +143,10 @@ def main(argv: list[str] | None = None) -> int:
     em.add_argument("--clock", choices=["realtime", "virtual", "lockstep"],
                     help="lockstep: virtual time, one cycle each time every lockstep RTDE client "
                          "(input recipe with input_int_register_47) answered the last state")
+    em.add_argument("--lockstep-stall", type=float, metavar="S",
+                    help="lockstep: wall seconds a silent lockstep client is waited for before the "
+                         "cycle runs without it (default 2; a controller that plans inside a cycle "
+                         "needs more to stay replayable)")
     em.add_argument("--boot", choices=["power_off", "running"],
                     help="power_off as a booted robot (default), or running: powered, brakes released")
     em.add_argument("--host", help="put every arm on this one loopback address, ports offset per arm")
