@@ -69,6 +69,7 @@ class UrRtdeBackend:
         self.period = 0.002
         self.recv: Any = None
         self.ctrl: Any = None
+        self._retired: list[Any] = []  # control interfaces replaced after a failed restart (see start_control)
         self.dash: Any = None
         self._latest: ArmState | None = None
         self._arrivals: deque[float] = deque(maxlen=600)
@@ -151,6 +152,9 @@ class UrRtdeBackend:
                 time.sleep(0.05)
             if not self.ctrl.isProgramRunning():  # seen after ur_rtde's own reconnect: start afresh
                 self.ctrl.disconnect()
+                # Kept, not destroyed: freeing an RTDEControlInterface whose receive thread may
+                # still be winding down is where ur_rtde was seen to crash (SIGSEGV).
+                self._retired.append(self.ctrl)
                 self.ctrl = self._rc.RTDEControlInterface(self.host)
         except RuntimeError as e:
             raise HalError(f"{self.name}: ur_rtde control script did not start: {e}") from e
