@@ -35,7 +35,8 @@ from urhil.pytest_plugin.process import EmulatorProcess, SubnetLease, start
 log = logging.getLogger(__name__)
 ARMS = ("left", "right")
 LOCKSTEP_START = 63.0  # s controller time of the first run (lockstep): setup ends near 61 s (boot at 60 s)
-LOCKSTEP_STALL = 30.0  # s of wall time the cell waits for the controller's answer (emulator default 2)
+LOCKSTEP_STALL = 30.0  # s of wall time an obstacle cell waits for the controller's answer (default 2;
+# not for the other scenarios: a restarted arm's lockstep client is given up on after the default)
 INJECT_LEAD = 0.04  # s of cell time from the trigger cycle to the injection (lockstep, >= 2 cycles)
 
 
@@ -244,7 +245,7 @@ def execute(sc: Scenario, seed: int = 0, record: str | None = None, viz: bool = 
     cell_file = _cell_file(sc, lease) if sc.objects else None
     where = ["--config", cell_file] if cell_file else ["--hosts", f"{lease.host(2)},{lease.host(3)}"]
     args = ["--model", sc.model, "--boot", "running", "--clock", clock, *where, *sc.emulator_args]
-    if clock == "lockstep":  # a global replan inside one held cycle takes 1.5-2 s here: wait for it
+    if clock == "lockstep" and sc.obstacles:  # a global replan inside one held cycle takes 1.5-2 s here
         args += ["--lockstep-stall", str(LOCKSTEP_STALL)]
     if record:
         args += ["--record", record]

@@ -124,7 +124,7 @@ def test_protective_stop_mid_forwarded_carry_stops_both(start_emulator, model: s
         assert run.forward.results[other] == "CANCELED"  # the healthy arm's program canceled it
         # robot side: the hold reaches the healthy arm's program for its next cycle (1), unless the
         # host was late to read the news (a loaded machine: tolerated up to a few cycles)
-        assert dep is not None and 1 <= dep <= 5
+        assert dep is not None and 1 <= round(dep, 6) <= 5  # cycles: float sums
         assert res.completed and res.recoveries >= 1
         t_l = c.kin.fk("left", c.q()[:6])
         assert np.linalg.norm(t_l[:3, 3] - task.goal[:3, 3]) < 2e-3
