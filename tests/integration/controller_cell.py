@@ -6,6 +6,7 @@ from __future__ import annotations
 import random
 import socket
 import threading
+import time
 
 from controller.dual import DualArmController
 from controller.hal import make_backend
@@ -64,3 +65,36 @@ def carry_with_protective_stop(c: DualArmController, emu, task: CarryTask, arm: 
     assert fired.is_set() and res.faults
     assert (res.faults[0].arm, res.faults[0].kind) == (arm, "protective_stop")
     return res
+
+
+def carry_with_fault(c: DualArmController, task: CarryTask, arm: str, inject, label: str,  # noqa: ANN001
+                     after: float = 0.6, **carry_kw):  # noqa: ANN003, ANN201
+    """The standard carry with ``inject()`` called (off the loop's thread: an HTTP call must not
+    block it) once the trajectory passes ``after`` s. Returns (CarryResult, host time of the
+    injection, the fault this caused: the first on ``arm`` after it). A busy host can make the
+    healthy arm's state late once, a genuine stale fault: printed, tolerated."""
+    injected: list[float] = []
+    fired = threading.Event()
+
+    def run_inject() -> None:
+        injected.append(time.perf_counter())
+        inject()
+
+    def hook(cycle: int, t: float) -> None:
+        if not fired.is_set() and t > after:
+            fired.set()
+            threading.Thread(target=run_inject).start()
+
+    c.on_cycle = hook
+    try:
+        res = c.carry([task.goal], rel=task.rel, **carry_kw)
+    finally:
+        c.on_cycle = None
+    assert fired.is_set() and injected, f"no fault injected: {[(r.label, r.t_end, r.fault) for r in res.runs]}"
+    ours = [f for f in res.faults if f.arm == arm and f.news_at >= injected[0]]
+    for f in res.faults:
+        if f not in ours[:1]:
+            print(f"{label}: other fault {f.arm} {f.kind} ({f.detail}) "
+                  f"{(f.news_at - injected[0]) * 1e3:.0f} ms after the injection")
+    assert ours, f"no fault on {arm} after the injection: {res.faults}"
+    return res, injected[0], ours[0]

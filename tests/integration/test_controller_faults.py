@@ -9,13 +9,15 @@ the machine is shared and noisy.
 
 from __future__ import annotations
 
-import threading
-import time
-
 import numpy as np
 import pytest
 
-from tests.integration.controller_cell import controller_for, relative_errors, standard_carry
+from tests.integration.controller_cell import (
+    carry_with_fault,
+    controller_for,
+    relative_errors,
+    standard_carry,
+)
 
 CMD_SOCKET = "socket:urhil_cmd"  # the robot program's command socket (controller/driver/urhil_control.script)
 REST_SPEED = 2e-3  # rad/s, every joint: at rest
@@ -56,34 +58,11 @@ def test_network_fault_mid_carry(start_emulator, fault: str, arm: str) -> None:
     try:
         task = standard_carry(c.kin)
         c.move_to(task.q_start, max_recoveries=10)
-        injected: list[float] = []
-        fired = threading.Event()
-
-        def inject() -> None:
-            injected.append(time.perf_counter())
-            emu.control.add_fault({**spec, "arm": arm})
-
-        def hook(cycle: int, t: float) -> None:
-            if not fired.is_set() and t > 0.6:
-                fired.set()
-                threading.Thread(target=inject).start()  # the HTTP call must not block the loop
-
-        c.on_cycle = hook
-        res = c.carry([task.goal], rel=task.rel, tcp_speed=0.25, max_recoveries=10)
-        c.on_cycle = None
-        assert fired.is_set() and injected, "no fault injected"
-        # The fault this test caused: the first on that arm after the injection. (A busy host
-        # can make the healthy arm's state late once, a genuine stale fault: printed, tolerated.)
-        ours = [f for f in res.faults if f.arm == arm and f.news_at >= injected[0]]
-        for f in res.faults:
-            if f not in ours[:1]:
-                print(f"{fault}/{arm}: other fault {f.arm} {f.kind} ({f.detail}) "
-                      f"{(f.news_at - injected[0]) * 1e3:.0f} ms after the injection")
-        assert ours, f"no fault on {arm} after the injection: {res.faults}"
-        f = ours[0]
+        res, t_inj, f = carry_with_fault(c, task, arm, lambda: emu.control.add_fault({**spec, "arm": arm}),
+                                         f"{fault}/{arm}", tcp_speed=0.25, max_recoveries=10)
         other = "right" if arm == "left" else "left"
         k_other = c.names.index(other)
-        print(f"{fault}/{arm}: fault {f.kind} ({f.detail}) {(f.news_at - injected[0]) * 1e3:.1f} ms after "
+        print(f"{fault}/{arm}: fault {f.kind} ({f.detail}) {(f.news_at - t_inj) * 1e3:.1f} ms after "
               f"injection; {other} stop commanded {(f.stopped_at - f.news_at) * 1e3:.2f} ms after the news, "
               f"{f.other_states_between} of its states between")
         assert f.arm == arm and f.kind in kinds
@@ -91,7 +70,7 @@ def test_network_fault_mid_carry(start_emulator, fault: str, arm: str) -> None:
         # fault could have run on for long (stall: the 100 ms robot-side read timeout comes first)
         assert f.stopped_at >= f.news_at and f.stopped_at - f.news_at < 0.05
         assert f.other_states_between <= 2
-        assert f.stopped_at - injected[0] < 1.0
+        assert f.stopped_at - t_inj < 1.0
         # physics: both arms at rest soon after the stop, until the recovery moved them again
         k_run = next(k for k, r in enumerate(res.runs) if r.fault is f)
         assert k_run + 1 < len(res.runs)

@@ -12,7 +12,6 @@ What ur_rtde itself does across a dropped link (it reconnects by itself) is chec
 
 from __future__ import annotations
 
-import threading
 import time
 
 import numpy as np
@@ -20,7 +19,7 @@ import pytest
 
 from controller.hal import HalError
 from scenarios.tasks import carry_errors
-from tests.integration.controller_cell import controller_for, standard_carry
+from tests.integration.controller_cell import carry_with_fault, controller_for, standard_carry
 from tests.integration.test_controller_faults import rest_time
 
 pytest.importorskip("rtde_control")
@@ -47,37 +46,19 @@ def test_fault_mid_carry_on_ur_rtde(start_emulator, fault: str, arm: str, model:
     try:
         task = standard_carry(c.kin)
         c.move_to(task.q_start, max_recoveries=10)
-        injected: list[float] = []
-        fired = threading.Event()
-
         def inject() -> None:
-            injected.append(time.perf_counter())
             if spec is None:
                 emu.control.safety(arm, "protective_stop")
             else:
                 emu.control.add_fault({**spec, "arm": arm})
 
-        def hook(cycle: int, t: float) -> None:
-            if not fired.is_set() and t > 0.6:
-                fired.set()
-                threading.Thread(target=inject).start()  # the HTTP call must not block the loop
-
-        c.on_cycle = hook
         t0 = time.perf_counter()
-        res = c.carry([task.goal], rel=task.rel, tcp_speed=0.25, max_recoveries=10)
+        res, t_inj, f = carry_with_fault(c, task, arm, inject, f"ur_rtde {fault}/{arm}", tcp_speed=0.25,
+                                         max_recoveries=10)
         wall = time.perf_counter() - t0
-        c.on_cycle = None
-        assert fired.is_set() and injected, f"no fault injected: {[(r.label, r.t_end, r.fault) for r in res.runs]}"
-        ours = [f for f in res.faults if f.arm == arm and f.news_at >= injected[0]]
-        for f in res.faults:
-            if f not in ours[:1]:
-                print(f"ur_rtde {fault}/{arm}: other fault {f.arm} {f.kind} ({f.detail}) "
-                      f"{(f.news_at - injected[0]) * 1e3:.0f} ms after the injection")
-        assert ours, f"no fault on {arm} after the injection: {res.faults}"
-        f = ours[0]
         other = "right" if arm == "left" else "left"
         k_other = c.names.index(other)
-        print(f"ur_rtde {fault}/{arm}: fault {f.kind} ({f.detail}) {(f.news_at - injected[0]) * 1e3:.1f} ms after "
+        print(f"ur_rtde {fault}/{arm}: fault {f.kind} ({f.detail}) {(f.news_at - t_inj) * 1e3:.1f} ms after "
               f"injection; {other} hold commanded {(f.stopped_at - f.news_at) * 1e3:.2f} ms after the news, "
               f"{f.other_states_between} of its states between; carry with recovery {wall:.1f} s")
         assert f.kind in kinds
