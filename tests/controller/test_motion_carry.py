@@ -22,16 +22,10 @@ from controller.motion import (
 )
 from models.cell import dual_cell
 from models.kinematics import rpy_to_matrix
+from scenarios.tasks import pose
 
 DT = 0.002
 V_TCP = 0.25
-
-
-def pose(xyz: tuple[float, float, float], rot: np.ndarray) -> np.ndarray:
-    t = np.eye(4)
-    t[:3, :3] = rot
-    t[:3, 3] = xyz
-    return t
 
 
 @dataclass
