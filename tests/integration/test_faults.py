@@ -90,6 +90,9 @@ def test_a_stall_makes_ur_rtde_time_out_then_it_reconnects(shared_emulator):
     try:
         first = [c["number"] for c in emu.control.fault_connections() if c["channel"] == "rtde"]
         emu.control.add_fault(kind="stall", channel="rtde", duration=3.5)
+        # Packages already on the wire when the stall began still arrive: the
+        # last one is the reference, not whatever ur_rtde had when we asked.
+        time.sleep(0.3)
         t0 = r.getTimestamp()
         deadline = time.monotonic() + 6
         while r.isConnected() and time.monotonic() < deadline:
