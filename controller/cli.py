@@ -67,7 +67,8 @@ def _control(args: argparse.Namespace) -> int:
         c.move_to(q0, 0.5, 0.5)
         res = c.carry([goal], rel=rel, tcp_speed=args.speed)
         for f in res.faults:
-            print(f"fault on {f.arm}: {f.kind} ({f.detail}); other arm stopped {f.cycles_to_stop:.2f} cycles later")
+            print(f"fault on {f.arm}: {f.kind} ({f.detail}{'; then ' + f.cause if f.cause else ''}); "
+                  f"other arm stopped {f.cycles_to_stop:.2f} cycles later")
         print(f"carry: {'done' if res.completed else 'not completed'} after {res.recoveries} recoveries")
         if c.obstacles is not None:  # the cell file's obstacles section (controller/config.py)
             kinds = [p.kind for r in res.runs for p in r.detours]

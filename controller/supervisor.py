@@ -46,7 +46,9 @@ log = logging.getLogger(__name__)
 
 PROTECTIVE_LOCKOUT = 5.0  # s a protective stop cannot be unlocked (UR)
 STALE_AFTER = 0.04  # s: a state older than this (in its controller time) is stale
+SETTLE_STATES = 2  # recovery reads each arm's state only after this many have arrived since it began
 Confirm = Callable[[str, str], bool]
+SAFETY_KINDS = ("protective_stop", "emergency_stop", "safety")
 
 
 class RecoveryError(RuntimeError):
@@ -64,6 +66,11 @@ class Fault:
     stopped_at: float = 0.0  # host time the other arms' stop commands were sent
     other_states_between: int = 0  # other arms' states that arrived between news and stop
     cycles_to_stop: float = 0.0  # (stopped_at - news_at) / period
+    cause: str = ""  # what the arm's states showed once settled, when it says more than the news
+
+    def __str__(self) -> str:
+        why = f"; then {self.cause}" if self.cause else ""
+        return f"{self.arm}:{self.kind} ({self.detail}{why})"
 
 
 def classify(backend: ArmBackend, sync: StateSync, i: int, stale_after: float, now: float) -> Fault | None:
@@ -161,11 +168,19 @@ class Supervisor:
 
     def recover(self, timeout: float = 60.0) -> None:
         sync = self.sync
+        begun = time.perf_counter()
         for b in self.backends:
             b.hold()
         self._wait(lambda: all(b.state_link for b in self.backends), timeout, "RTDE links up")
         self._wait(lambda: all(sync.age(i, sync.now()) < self.stale_after for i in range(len(self.backends))),
                    timeout, "fresh states")
+        # Decide on states that postdate the fault: news on one channel can outrun the state that
+        # explains it (an emergency stop ends the program, whose socket closes before that cycle's
+        # RTDE package is out), and a program restarted on the state before is refused.
+        self._wait(lambda: all(len(h := sync.history(i)) >= SETTLE_STATES
+                               and h[-SETTLE_STATES].t_host > begun for i in range(len(self.backends))),
+                   timeout, "states newer than the fault")
+        self._explain(sync.now())
         for i, b in enumerate(self.backends):
             st = sync.latest(i)
             assert st is not None
@@ -190,6 +205,18 @@ class Supervisor:
                                and float(np.max(np.abs(s.qd))) < 1e-3 for i in range(len(self.backends))),
                    timeout, "arms ready and at rest")
         self._wait(lambda: all(b.control_link for b in self.backends), timeout, "control programs linked")
+
+    def _explain(self, now: float) -> None:
+        """Name the safety event behind the last fault, if its news was only its consequence
+        (the program's socket closed: an emergency stop ended the program)."""
+        if not self.faults:
+            return
+        f = self.faults[-1]
+        i = self.sync.index[f.arm]
+        seen = classify(self.backends[i], self.sync, i, self.stale_after, now)
+        if seen is not None and seen.kind in SAFETY_KINDS and f.kind not in SAFETY_KINDS and not f.cause:
+            f.cause = f"{seen.kind} ({seen.detail})"
+            log.warning("fault on %s: the states now show %s", f.arm, f.cause)
 
     def _power_up(self, b: ArmBackend, i: int, timeout: float) -> None:
         if self.pacer is None:

@@ -154,7 +154,7 @@ class Cell:
             tick = k // self._every[a.name] + 1  # the state at the end of this cycle
             now = self.arm_time(a.name, tick)
             a.sense(self.boot_ticks[a.name] + tick, now)
-            self.traces[a.name].append((now, a.status.q_actual))
+            self.traces[a.name].append((now, a.status.q_actual, k))
             for service in self.services.get(a.name, {}).values():
                 service.on_cycle()
             a.outbox.clear()
@@ -253,8 +253,12 @@ class Cell:
         self.reactor.close()
 
     # ----------------------------------------------------------------------------------------
-    def trace(self, arm: str, since: float = 0.0) -> list[tuple[float, tuple[float, ...]]]:
-        return [(t, q) for t, q in list(self.traces[arm]) if t >= since]
+    def trace(self, arm: str, since: float = 0.0, cycles: bool = False, cycle_from: int = 0) -> list[tuple]:
+        """(controller time, q_actual) of arm's cycles since controller time ``since`` (and cell
+        cycle ``cycle_from``); with ``cycles`` also the cell cycle, the one time axis of every arm:
+        an arm's clock may be offset, drift or restart, the cell's cycles do not."""
+        return [(t, q, k) if cycles else (t, q) for t, q, k in list(self.traces[arm])
+                if t >= since and k >= cycle_from]
 
     def status_summary(self) -> dict[str, Any]:
         cpu = sorted(self.cycle_cpu_ns)

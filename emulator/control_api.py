@@ -6,6 +6,7 @@ unless ``allow_remote`` is given explicitly.
 
     GET  /status                          modes, joints and time of every arm
     GET  /arms/<arm>/trace?since=<t>      (time, q_actual) of every cycle since controller time t
+         [&cycles=1][&cycle_from=<k>]     ... with the cell cycle of each (the cell's one time axis)
     POST /arms/<arm>/move    {"q": [6], "v": 1.05, "a": 1.4, "t": 0}   joint move (in-process API)
     POST /arms/<arm>/stop    {"decel": 8}
     POST /arms/<arm>/safety  {"event": "protective_stop" | "robot_estop" | "estop_release" | ...}
@@ -128,8 +129,11 @@ class ControlServer:
             verb = parts[2]
             if method == "GET" and verb == "trace":
                 since = float(query.get("since", 0.0))
-                trace = self._on_cell(lambda: self.cell.trace(arm.name, since))
-                return {"trace": [[t, list(q)] for t, q in trace]}
+                first = int(query.get("cycle_from", 0))
+                trace = self._on_cell(lambda: self.cell.trace(arm.name, since, cycles=True, cycle_from=first))
+                if query.get("cycles") in ("1", "true"):
+                    return {"trace": [[t, list(q), k] for t, q, k in trace]}
+                return {"trace": [[t, list(q)] for t, q, _ in trace]}
             if method == "POST" and verb == "move":
                 q = body.get("q")
                 if not isinstance(q, list) or len(q) != 6:

@@ -46,8 +46,13 @@ class ControlClient:
     def power(self, arm: str, action: str) -> None:
         self._req("POST", f"/arms/{arm}/power", {"action": action})
 
-    def trace(self, arm: str, since: float = 0.0) -> list[tuple[float, list[float]]]:
-        return [(t, q) for t, q in self._req("GET", f"/arms/{arm}/trace?since={since!r}")["trace"]]
+    def trace(self, arm: str, since: float = 0.0, cycles: bool = False, cycle_from: int = 0) -> list[tuple]:
+        """(controller time, q) of every cycle since controller time ``since`` and cell cycle
+        ``cycle_from``; ``cycles``: (t, q, cell cycle)."""
+        url = f"/arms/{arm}/trace?since={since!r}&cycle_from={cycle_from}"
+        if cycles:
+            return [tuple(e) for e in self._req("GET", url + "&cycles=1")["trace"]]
+        return [(t, q) for t, q in self._req("GET", url)["trace"]]
 
     def grant(self, cycles: int) -> None:
         self._req("POST", "/clock/grant", {"cycles": cycles})

@@ -58,14 +58,13 @@ register(Scenario(
 
 register(Scenario(
     "estop_release_right",
-    "Robot emergency stop on the right arm, released after 1 s: both arms stop. The controller does not "
-    "recover from it today (the program stop is seen first, as control_link; the recovery restarts the "
-    "program before the e-stop shows, and the start fails on it), so the oracle is what a safe controller "
-    "guarantees: both stopped, limits kept, no false success, an error naming the e-stop.",
+    "Robot emergency stop on the right arm, released after 1 s: both arms stop (in real time the program's "
+    "socket closes before the e-stop's state is out, so the news is control_link). The recovery decides on "
+    "states newer than the fault: it waits for the release, powers the arm up, restarts the program, and "
+    "the carry completes.",
     ({"kind": "robot_estop", "arm": "right", "duration": 1.0},),
-    (o.fault_reported("right", {"emergency_stop", "control_link", "program", "robot_mode", "command"}),
-     o.both_stopped_within(STOP_MS), o.safe_outcome(("emergency stop",)), o.within_limits(),
-     o.commands_continuous(), o.no_collision(), o.stream_no_gap("left"), o.fault_injected("robot_estop")),
+    stop_and_recover("right", {"emergency_stop", "control_link", "program", "robot_mode", "command"},
+                     kind="robot_estop"),
     tags=("safety",)))
 
 register(Scenario(
@@ -118,15 +117,13 @@ register(Scenario(
 register(Scenario(
     "controller_restart_left",
     "The left arm's controller restarts (ports away for 2 s, then a freshly booted arm): both arms stop. "
-    "The controller does not recover from it today (the program's socket closes first; the recovery "
-    "restarts the program at once, while the arm's ports are away, and gives up: connection refused), "
-    "so the oracle is what a safe controller guarantees: the healthy arm stopped (the restarted one is "
-    "stopped by its restart; its trace clock starts again), limits kept, no false success, an error "
-    "naming the arm. Racy: about half the runs do recover and complete, which the oracle accepts.",
+    "The recovery waits for the RTDE link and for states newer than the fault, powers the booted arm up, "
+    "sends the program again, and the carry completes. (The restarted arm's trace clock starts again, so "
+    "only the healthy arm's stop is timed.)",
     ({"kind": "controller_restart", "arm": "left", "delay": 2.0},),
     (o.fault_reported("left", {"rtde_link", "stale", "control_link", "program", "command"}),
-     o.both_stopped_within(STOP_MS, arms=("right",)),  # the restart sets the left's trace clock back
-     o.safe_outcome(("left",)), o.within_limits(), o.commands_continuous(), o.no_collision(),
+     o.both_stopped_within(STOP_MS, arms=("right",)), o.task_completed(min_recoveries=1),
+     o.relative_pose_error(REL_MM, REL_DEG), o.within_limits(), o.commands_continuous(), o.no_collision(),
      o.stream_no_gap("right"), o.fault_injected("controller_restart")),
     recover_timeout=20.0, tags=("controller",)))
 
@@ -134,10 +131,11 @@ register(Scenario(
     "clock_drift_right",
     "The right arm's controller clock drifts +10 % (100000 ppm) from mid-carry on: the state sync must "
     "follow the drifting clock (a fixed host-to-controller offset would call the states 200 ms stale "
-    "within 2 s of the 2.5 s under drift); the carry runs undisturbed.",
+    "within 2 s of the 2.5 s under drift); the carry runs undisturbed, the relative pose kept (the physics "
+    "paired by cell cycle).",
     ({"kind": "clock_drift", "arm": "right", "ppm": 100000.0},),
-    (o.fault_injected("clock_drift"), o.no_fault(), o.task_completed(), o.within_limits(),
-     o.commands_continuous(), o.no_collision(), o.stream_no_gap("left")),
+    (o.fault_injected("clock_drift"), o.no_fault(), o.task_completed(), o.relative_pose_error(REL_MM, REL_DEG),
+     o.within_limits(), o.commands_continuous(), o.no_collision(), o.stream_no_gap("left")),
     tcp_speed=0.1, tags=("clock",)))
 
 register(Scenario(

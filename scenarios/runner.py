@@ -59,6 +59,7 @@ class RunRecord:
     messages: dict[str, list[Any]] = field(default_factory=dict)  # primary robot messages per arm
     fault_log: list[dict] = field(default_factory=list)
     traces: dict[str, list[tuple[float, list[float]]]] = field(default_factory=dict)
+    trace_cycles: dict[str, list[int]] = field(default_factory=dict)  # the cell cycle of every trace entry
     commands_from: int = 0  # index of the task's first command in c.commands
     t_task_start: float = 0.0  # host time the task started
     t_task_end: float = 0.0
@@ -75,8 +76,10 @@ class RunRecord:
     def control(self) -> RunRecord:  # relative_errors reads ``emu.control.trace``
         return self
 
-    def trace(self, arm: str, since: float = 0.0) -> list[tuple[float, list[float]]]:
-        return [(t, q) for t, q in self.traces[arm] if t >= since]
+    def trace(self, arm: str, since: float = 0.0, cycles: bool = False, cycle_from: int = 0) -> list[tuple]:
+        return [(t, q, k) if cycles else (t, q)
+                for (t, q), k in zip(self.traces[arm], self.trace_cycles[arm], strict=True)
+                if t >= since and k >= cycle_from]
 
     @property
     def commands(self) -> list:
@@ -264,7 +267,9 @@ def execute(sc: Scenario, seed: int = 0, record: str | None = None, viz: bool = 
         _run_task(sc, emu, c, rec)
         rec.fault_log = emu.control.fault_log()
         t0 = min((r.t_ctrl_start for r in rec.runs), default=0.0) - 1.0
-        rec.traces = {a: emu.control.trace(a, t0) for a in ARMS}
+        for a in ARMS:
+            tr = emu.control.trace(a, t0, cycles=True)
+            rec.traces[a], rec.trace_cycles[a] = [(t, q) for t, q, _ in tr], [k for _, _, k in tr]
         return rec
     finally:
         if c is not None:
@@ -332,7 +337,7 @@ def run(scenario: Scenario | str, seed: int = 0, record: str | None = None, viz:
         "scenario": sc.name, "seed": seed, "clock": clock, "passed": all(v["ok"] for v in verdicts),
         "voided": voided,
         "wall_s": round(time.monotonic() - t0, 2), "oracles": verdicts, "error": rec.error,
-        "faults": [f"{f.arm}:{f.kind} ({f.detail})" for f in rec.faults],
+        "faults": [str(f) for f in rec.faults],
         "recoveries": rec.result.recoveries if rec.result else 0,
         **({"obstacles": obstacle_figures(rec)} if sc.obstacles is not None else {}),
     }

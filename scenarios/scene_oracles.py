@@ -21,6 +21,7 @@ import numpy as np
 
 from controller.perception.geometry import ArmGeometry, HeldObject
 from scenarios.base import Oracle, Verdict
+from scenarios.tasks import paired_trace
 
 Vec = np.ndarray
 
@@ -87,13 +88,10 @@ def clearances(rec, name: str, held_radius: float, stride: int = 1) -> tuple[flo
     paths = object_paths(rec, name)
     geo = ArmGeometry(rec.c.kin, HeldObject(held_radius) if held_radius > 0 else None)
     t_from = min((r.t_ctrl_start for r in rec.runs), default=0.0)
-    tl = {round(t, 6): q for t, q in rec.trace("left", t_from)}
-    tr = {round(t, 6): q for t, q in rec.trace("right", t_from)}
-    ts = sorted(set(tl) & set(tr))[::stride]
     best = (math.inf, "", math.nan)
     req, tb = coal.DistanceRequest(), coal.Transform3s()
-    for t in ts:
-        seg = geo.place(np.concatenate([tl[t], tr[t]]))
+    for t, ql, qr in paired_trace(rec, t_from)[::stride]:
+        seg = geo.place(np.concatenate([ql, qr]))
         caps = [_capsule(a, b, float(r)) for (a, b), r in zip(seg, geo.radii, strict=True)]
         for path in paths:
             tb.setTranslation(path(t))

@@ -45,15 +45,33 @@ def standard_carry(kin: CellKinematics, length: float = 0.3) -> CarryTask:
     return CarryTask(np.concatenate([ql, qr]), inv_transform(t_l) @ t_r, goal)
 
 
+def paired_trace(emu, t_from: float, t_to: float = math.inf) -> list[tuple[float, list[float], list[float]]]:  # noqa: ANN001
+    """(left controller time, q left, q right) of the physics at every cell cycle whose left time
+    is in [t_from, t_to]. Paired by the cell's cycle, not by controller time: an arm's clock may
+    be offset, drift, or restart with its controller (its time then goes back, and the window
+    is taken in the newest boot that reaches it: a run a restart ended never completed).
+    ``emu``: anything with ``control.trace``."""
+    boots: list[list[tuple]] = [[]]
+    for e in emu.control.trace("left", t_from, cycles=True):
+        if boots[-1] and e[0] <= boots[-1][-1][0]:
+            boots.append([])
+        boots[-1].append(e)
+    left = next((b for b in reversed(boots) if b and b[0][0] <= t_to), [])
+    left = [e for e in left if e[0] <= t_to]
+    if not left:
+        return []
+    right = {k: q for _, q, k in emu.control.trace("right", cycles=True, cycle_from=left[0][2])}
+    return [(t, q, right[k]) for t, q, k in left if k in right]
+
+
 def relative_errors(emu, kin: CellKinematics, rel: np.ndarray, t_from: float, t_to: float):  # noqa: ANN001, ANN201
-    """(times, position error m, rotation error rad) of the physics' relative pose, both arms at
-    the same controller time, over [t_from, t_to]. ``emu``: anything with ``control.trace``."""
-    tl = {round(t, 6): q for t, q in emu.control.trace("left", t_from) if t <= t_to}
-    tr = {round(t, 6): q for t, q in emu.control.trace("right", t_from) if t <= t_to}
-    ts = sorted(set(tl) & set(tr))
+    """(left times, position error m, rotation error rad) of the physics' relative pose, both
+    arms at the same cell cycle, over [t_from, t_to] of the left arm's controller time."""
+    pairs = paired_trace(emu, t_from, t_to)
+    ts = [t for t, _, _ in pairs]
     dp, dr = [], []
-    for t in ts:
-        m = kin.relative_pose(np.concatenate([tl[t], tr[t]]))
+    for _, ql, qr in pairs:
+        m = kin.relative_pose(np.concatenate([ql, qr]))
         e = inv_transform(rel) @ m
         dp.append(float(np.linalg.norm(e[:3, 3])))
         dr.append(float(np.linalg.norm(matrix_to_rotvec(e[:3, :3]))))
@@ -72,7 +90,7 @@ def collision_goal(kin: CellKinematics, q_start: np.ndarray, overlap: float = 0.
     return np.concatenate([q_start[:6], qr])
 
 
-__all__ = ["CarryTask", "standard_carry", "relative_errors", "pose", "collision_goal", "REST_SPEED"]
+__all__ = ["CarryTask", "standard_carry", "paired_trace", "relative_errors", "pose", "collision_goal", "REST_SPEED"]
 
 
 def carry_errors(emu, kin: CellKinematics, result, rel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN001

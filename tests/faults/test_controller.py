@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import pytest
 
 from emulator.arm.enums import RuntimeState, SafetyMode
+from scenarios.tasks import paired_trace
 from tests.faults.wire import RTDE, Lines, Primary, make_cell
 
 CYCLES_PER_S = 500  # ur10e
@@ -202,6 +205,28 @@ def test_controller_restart_drops_every_port_and_comes_back_fresh():
     assert c.arms["right"].status.time > right_before + 0.5  # the other arm ran on
     events = [(e["event"], e["kind"]) for e in c.faults.log]
     assert ("inject", "controller_restart") in events and ("clear", "controller_restart") in events
+
+
+def test_physics_traces_pair_by_cell_cycle_across_a_controller_restart():
+    """The left arm's time goes back with its boot, the cell's cycles do not: the traces pair by
+    cycle, in the newest boot that reaches the window (scenarios.tasks.paired_trace)."""
+    c = make_cell()
+    c.arms["right"].move_joints([-0.5, -1.2, 1.2, -1.6, -1.5, 0.0], v=0.5, a=1.0)  # right moves throughout
+    c.run_cycles(250)
+    c.faults.add({"kind": "controller_restart", "arm": "left", "delay": 0.2})
+    c.run_cycles(500)
+    left = c.trace("left", cycles=True)
+    back = [i for i in range(1, len(left)) if left[i][0] < left[i - 1][0]]
+    assert len(back) == 1 and all(b[2] - a[2] == 1 for a, b in zip(left, left[1:], strict=False))
+    booted = {round(t, 6): k for t, _, k in left[back[0]:]}
+    t_from = left[back[0]][0] + 0.2  # a window both boots reach (before: 60 s .. 60.5 s)
+    assert any(t >= t_from for t, _, _ in left[:back[0]])
+    right = {k: q for _, q, k in c.trace("right", cycles=True)}
+    pairs = paired_trace(SimpleNamespace(control=c), t_from)
+    assert len(pairs) > 100
+    assert all(round(t, 6) in booted and qr == right[booted[round(t, 6)]] for t, _, qr in pairs)
+    by_time = {round(t, 6): q for t, q in c.trace("right")}  # the old pairing: another instant
+    assert any(by_time.get(round(t, 6)) not in (None, qr) for t, _, qr in pairs)
 
 
 def test_clock_offset_and_drift_are_exact():
