@@ -11,7 +11,6 @@ import pytest
 # real-time scheduling on a shared 2-core host, where a host stall of 100 ms now and then is a
 # fact of life. One rerun separates such a hiccup from a regression, which fails every run.
 REALTIME_MODULES = (
-    "tests/scenarios/test_library.py",
     "tests/integration/test_controller.py",
     "tests/integration/test_controller_faults.py",
     "tests/integration/test_controller_urrtde.py",
@@ -24,10 +23,23 @@ REALTIME_MODULES = (
     "tests/integration/test_obstacles_realtime.py",
 )
 
+# Lockstep cells (the controller steps the emulator's clock): not timing-sensitive, CPU-bound, and
+# each test starts its own cell on leased addresses, so each test is a unit of work of its own,
+# spread over both workers beside the real-time group. The scenario library keeps the reruns:
+# some of its faults (a controller restart) act on the emulator's wall-clock side.
+SPREAD_MODULES = (
+    "tests/scenarios/test_library.py",
+    "tests/scenarios/test_obstacles.py",
+    "tests/scenarios/test_replay.py",
+    "tests/integration/test_controller_lockstep.py",
+)
+RERUN_MODULES = REALTIME_MODULES + ("tests/scenarios/test_library.py",)
+
 # xdist groups (used by --dist loadgroup; without xdist the marks do nothing):
 # * the real-time controller modules form one group, so one worker runs them one after the
 #   other: two 500 Hz controller loops and their two emulators at once would oversubscribe two
 #   cores and turn host stalls into reruns. The other worker takes the rest meanwhile.
+# * each test of SPREAD_MODULES is a group of its own;
 # * every other module is a group of its own: a module-scoped emulator is started once, and
 #   the modules that serve a fixed loopback address (127.0.0.9 in tests/protocols, ...) never
 #   run twice at once.
@@ -65,8 +77,9 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     for item in items:
         module = _module(item)
         realtime = module.endswith(REALTIME_MODULES)
-        item.add_marker(pytest.mark.xdist_group(REALTIME_GROUP if realtime else module))
-        if realtime and reruns:
+        group = REALTIME_GROUP if realtime else item.nodeid if module.endswith(SPREAD_MODULES) else module
+        item.add_marker(pytest.mark.xdist_group(group))
+        if module.endswith(RERUN_MODULES) and reruns:
             item.add_marker(pytest.mark.flaky(reruns=2, reruns_delay=1))
     # The real-time group first (a stable sort: modules stay whole and in order), so that with
     # --no-loadscope-reorder one worker starts on it at once: it is the longest unit of work,

@@ -11,8 +11,19 @@ import time
 from controller.dual import DualArmController
 from controller.hal import make_backend
 from controller.kinematics import CellKinematics
+from controller.motion import check
 from models.cell import dual_cell
 from scenarios.tasks import CarryTask, pose, relative_errors, standard_carry  # noqa: F401 - re-exported
+
+MODELS = ["ur10e", "ur10"]
+
+
+def all_within_limits(c: DualArmController) -> None:
+    """Every command the controller sent was within its joint limits."""
+    assert c.commands, "no command was sent"
+    for cmd in c.commands:
+        lim = c.limits.slice(slice(6 * cmd.arm, 6 * cmd.arm + 6))
+        assert check(lim, cmd.q, cmd.qd) == [], f"command beyond limits at t={cmd.t_traj}"
 
 
 def free_port_base(n: int = 8) -> int:
