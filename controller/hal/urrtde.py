@@ -5,29 +5,31 @@ package" call, so a small poll thread reads the timestamp every ``POLL`` s and, 
 the other fields (re-read if a package landed in between), builds an ``ArmState`` and tells the
 listener. The host arrival time is the poll time, up to one poll late; the clock estimator's
 lower envelope absorbs that. Commands: ``RTDEControlInterface.servoJ`` per cycle (ur_rtde's own
-robot-side script, uploaded when control starts), ``servoStop`` to hold. Power-up and unlock go
-through ur_rtde's ``DashboardClient``.
+robot-side script, uploaded when control starts), ``servoStop`` to hold; the control interface
+runs in a child process of its own (``urrtde_control``: after a dropped link ur_rtde cannot be
+retired in-process without risking a crash). Power-up and unlock go through ur_rtde's
+``DashboardClient``.
 
 Hold: ur_rtde's ``servoStop`` sends the stop at once but then waits until the script reports it
 done, i.e. until the arm has decelerated (100-200 ms). It runs on a worker thread (ur_rtde releases
 the GIL while it waits), so the supervisor's hold of the other arm follows within microseconds;
 the next command of this arm waits for it to finish.
 
-Faults, as ur_rtde 1.6.5 handles them: a dropped RTDE link -- ur_rtde reconnects both interfaces
-by itself (the servoJ in flight blocks for the reconnect, ~0.25 s) and its script keeps running;
+Faults, as ur_rtde 1.6.5 handles them: a dropped RTDE link -- the control interface reconnects
+by itself and then keeps reconnecting and re-uploading its script (~5 times a second, never
+settling), so the recovery replaces it: the old process is killed, a fresh one uploads the script;
 a protective stop stops the script (``isProgramRunning`` false): ``write`` checks that first, as a
-servoJ sent to a stopped script busy-waits (GIL held) for up to ~1 s before it returns False.
+servoJ sent to a stopped script busy-waits for up to ~1 s before it returns False.
 Its recovery (unlock, ``stopScript`` + ``reuploadScript``, replan) keeps the same RTDE sessions and
 timestamps (no receive reconnect: ``reconnects`` stays 0); what follows it on a loaded host is late
-states, not a broken clock: the re-upload holds the GIL 100-170 ms (both poll threads wait), and
-an emulator on a loaded 2-core host ran up to ~170 ms behind its cycle grid around then (or
-re-anchored it after a 250 ms stall), so the supervisor may see ``stale`` a few more times and
-recover again (no lockout then).
+states, not a broken clock: an emulator on a loaded 2-core host ran up to ~170 ms behind its cycle
+grid around then (or re-anchored it after a 250 ms stall), so the supervisor may see ``stale`` a
+few more times and recover again (no lockout then).
 ``gaps`` keeps the timestamp jumps over 50 ms for such post-mortems.
 
-ur_rtde's calls hold the GIL while they block (socket writes, the control interface's waits for
-its script): everything here is one short call per cycle, and the slow ones (upload, stop,
-reconnect) happen only outside the streaming loop. No lockstep: ur_rtde cannot answer the
+ur_rtde's calls hold the GIL while they block (socket writes, the receive interface's reconnect):
+the control interface's waits (upload, stop) now block only its own process; everything here is
+one short call per cycle. No lockstep: ur_rtde cannot answer the
 emulator's lockstep register without a third RTDE connection (use the own backend).
 """
 
@@ -41,6 +43,7 @@ from typing import Any
 import numpy as np
 
 from controller.hal.base import ROBOT_RUNNING, ArmState, Array, HalError, LinkStatus, StateCallback, rate_of
+from controller.hal.urrtde_control import ControlProcess
 
 POLL = 0.0004  # s between timestamp polls (the sleep overshoots to ~0.5 ms)
 SERVO_LOOKAHEAD, SERVO_GAIN = 0.03, 2000  # as the own backend's robot program
@@ -68,8 +71,7 @@ class UrRtdeBackend:
         self._rr, self._rc, self._dc = _import()
         self.period = 0.002
         self.recv: Any = None
-        self.ctrl: Any = None
-        self._retired: list[Any] = []  # control interfaces replaced after a failed restart (see start_control)
+        self.ctrl: ControlProcess | None = None
         self.dash: Any = None
         self._latest: ArmState | None = None
         self._arrivals: deque[float] = deque(maxlen=600)
@@ -139,23 +141,21 @@ class UrRtdeBackend:
         time.sleep(0.05)
 
     def start_control(self, timeout: float = 10.0) -> None:
+        """Start ur_rtde's script: re-uploaded by the same interface while its RTDE link never
+        dropped (a protective stop), else by a fresh interface in a fresh process (after a drop
+        ur_rtde reconnects forever: urrtde_control)."""
         self._join_hold()
         try:
-            if self.ctrl is None:
-                self.ctrl = self._rc.RTDEControlInterface(self.host)
-            elif not self.ctrl.isConnected():
-                self.ctrl.reconnect()
-            else:
-                self.ctrl.reuploadScript()
-            end = time.monotonic() + timeout / 2
-            while not self.ctrl.isProgramRunning() and time.monotonic() < end:
-                time.sleep(0.05)
-            if not self.ctrl.isProgramRunning():  # seen after ur_rtde's own reconnect: start afresh
-                self.ctrl.disconnect()
-                # Kept, not destroyed: freeing an RTDEControlInterface whose receive thread may
-                # still be winding down is where ur_rtde was seen to crash (SIGSEGV).
-                self._retired.append(self.ctrl)
-                self.ctrl = self._rc.RTDEControlInterface(self.host)
+            c = self.ctrl
+            if c is not None and c.alive and c.isConnected() and c.drops == 0:
+                c.reuploadScript()
+                end = time.monotonic() + timeout / 2
+                while not c.isProgramRunning() and time.monotonic() < end:
+                    time.sleep(0.05)
+            if c is None or not c.isProgramRunning() or c.drops:
+                if c is not None:
+                    c.kill()
+                self.ctrl = ControlProcess(self.host, timeout / 2)
         except RuntimeError as e:
             raise HalError(f"{self.name}: ur_rtde control script did not start: {e}") from e
         end = time.monotonic() + timeout / 2
@@ -235,7 +235,9 @@ class UrRtdeBackend:
     @property
     def control_link(self) -> bool:
         c = self.ctrl
-        return self._linked and c is not None and bool(c.isConnected()) and bool(c.isProgramRunning())
+        # After a drop ur_rtde's interface never settles (urrtde_control): not a link, even when
+        # its flapping script shows running; the recovery's start_control replaces it.
+        return self._linked and c is not None and c.drops == 0 and c.isConnected() and c.isProgramRunning()
 
     def ack(self) -> None:
         pass  # no lockstep

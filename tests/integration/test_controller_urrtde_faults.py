@@ -8,7 +8,8 @@ After a protective stop's recovery further faults may follow (stale: ur_rtde's s
 its script re-upload hold the GIL and stall both poll threads, 100-300 ms on a loaded host; the
 recovery then runs again without a lockout): the run that resumed is the first after the fault's
 run that got a state, not simply the next one (one aborted before its first cycle has no start).
-What ur_rtde itself does across a dropped link (it reconnects by itself) is checked too."""
+Across a dropped link the servo targets never hang and the backend replaces ur_rtde's control
+interface (which then reconnects forever); a crash of its process is a failed call."""
 
 from __future__ import annotations
 
@@ -89,7 +90,9 @@ def test_fault_mid_carry_on_ur_rtde(start_emulator, fault: str, arm: str, model:
 
 def test_servo_targets_across_a_dropped_rtde_link_never_hang(start_emulator) -> None:
     """ur_rtde across a cut RTDE link: each servo target returns (or raises HalError) within a
-    second, never hangs; ur_rtde reconnects by itself and its script is running again."""
+    second, never hangs. ur_rtde's control interface then reconnects forever (urrtde_control), so
+    the backend reports the control link down until start_control has replaced it; the receive
+    interface reconnects by itself."""
     emu = start_emulator("--model", "ur10e", "--boot", "running")
     c = controller_for(emu, "ur10e", backend="ur_rtde", stale_after=0.25)
     c.connect()
@@ -110,12 +113,43 @@ def test_servo_targets_across_a_dropped_rtde_link_never_hang(start_emulator) -> 
         print(f"ur_rtde, RTDE cut: {len(calls)} servo targets, slowest call {max(calls) * 1e3:.0f} ms, "
               f"{len(errors)} HalErrors ({errors[:1]}); control link {b.control_link}, state link {b.state_link}")
         assert max(calls) < 1.0
+        assert not b.control_link  # a dropped control interface is no link, whatever its flapping script shows
+        first = b.ctrl
+        b.start_control()
+        assert b.ctrl is not first and not first.alive  # replaced, the old process killed
         end = time.monotonic() + 5.0
         while not (b.control_link and b.state_link) and time.monotonic() < end:
             time.sleep(0.05)
-        assert b.control_link and b.state_link  # reconnected by ur_rtde, its script still running
+        assert b.control_link and b.state_link
+        b.write(q)
         st0 = c.sync.latest(0)
         time.sleep(0.1)
         assert c.sync.latest(0).seq > st0.seq  # states flow again
+    finally:
+        c.close()
+
+
+def test_a_crashed_control_process_is_a_failed_call_not_a_crashed_controller(start_emulator) -> None:
+    """ur_rtde's control interface runs in a child process (controller/hal/urrtde_control.py):
+    a segfault there ends the child only; the backend sees a failed call and no control link,
+    and start_control brings a fresh one."""
+    import signal
+
+    emu = start_emulator("--model", "ur10e", "--boot", "running")
+    c = controller_for(emu, "ur10e", backend="ur_rtde", stale_after=0.25)
+    c.connect()
+    try:
+        b = c.backends[0]
+        q = c.q()[:6]
+        b.write(q)
+        child = b.ctrl
+        child._proc.send_signal(signal.SIGSEGV)
+        child._proc.wait(5.0)
+        with pytest.raises(HalError):
+            b.write(q)
+        assert not b.control_link and b.state_link
+        b.start_control()
+        assert b.ctrl is not child and b.control_link
+        b.write(q)
     finally:
         c.close()
