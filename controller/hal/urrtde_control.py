@@ -170,6 +170,7 @@ def main(argv: list[str]) -> None:  # pragma: no cover - child process
     with open(path, "r+b") as f:
         status = mmap.mmap(f.fileno(), STATUS.size)
     _serve(Connection(int(fd)), host, status)
+    os._exit(0)  # never ur_rtde's destructor (its disconnect() is what races: module doc)
 
 
 if __name__ == "__main__":  # pragma: no cover - child process
