@@ -22,6 +22,9 @@ Carry with recovery: ``carry()`` plans the carry (controller.motion.carry_trajec
 the measured joints, runs it; after a fault the supervisor recovers the cell, the right arm is
 brought back to its relative pose if the stop broke it, and the rest of the path is re-planned
 from where the arms are; this repeats until the goal is reached (or ``max_recoveries``).
+A protective stop of one arm mid-carry (its states still come) is not answered with a hold of
+the other: that arm follows the stopped one to rest at the relative pose (``_follow_to_rest``;
+``follow_stops``), so the grasp holds and no regrasp is needed; every other fault holds both.
 
 Obstacles (optional, ``obstacles``: a controller.perception ObstacleMonitor, ``clouds``: its
 CloudFeed): every cycle of a carry the loop hands the monitor the running trajectory and acts on
@@ -64,12 +67,19 @@ from controller.motion.cartesian import DEFAULT_TCP_SPEED
 from controller.motion.splice import SplicedTrajectory
 from controller.motion.trajectory import Trajectory
 from controller.state import StateSync
-from controller.supervisor import Confirm, Fault, Supervisor
+from controller.supervisor import Confirm, Fault, Supervisor, classify
 
 Array = NDArray[np.float64]
 log = logging.getLogger(__name__)
 
 SETTLE_CYCLES = 10  # cycles of the final target after a trajectory's end
+FOLLOW_MAX_S = 1.0  # controller s a healthy arm follows a protectively stopped one to rest, at most
+# The follower leads the stopped arm's target by a cycle (the command's way to the arm) and
+# FOLLOW_LEAD s (its servo filter; the stopped arm runs its own stop profile, unfiltered).
+# Measured on the protective stop scenarios (lockstep), max error through the stop: UR10e lead
+# 2 ms 0.92 mm, 4 ms 0.54 mm, 6 ms overshoots (0.53 mm left at rest: a regrasp); UR10 (8 ms
+# cycles) 4 ms 1.14 mm, 8 ms 0.87 mm, 10 ms 0.87 mm, 16 ms 1.40 mm.
+FOLLOW_LEAD = 0.002
 REL_TOL = (1e-4, 1e-3)  # m, rad: the relative pose is re-established beyond this
 REL_PLAN_TOL = 2e-3  # m / rad: a measured start this close to the relative pose is planned from
 EXECUTIONS = ("stream", "forward")  # one servo target per cycle | the robots interpolate (controller.forward)
@@ -132,6 +142,8 @@ class CarryResult:
 
 
 class DualArmController:
+    follow_stops = True  # a protective stop mid-carry: the other arm follows it to rest (_follow_to_rest)
+
     def __init__(self, backends: Sequence[ArmBackend], kin: CellKinematics, limits: JointLimits | None = None, *,
                  lockstep: bool = False, tcps: Sequence[Tcp] = (None, None), auto_unlock: bool = False,
                  emulated: bool = False, confirm: Confirm | None = None, stale_after: float | None = None,
@@ -319,7 +331,10 @@ class DualArmController:
             now = sync.now()
             fault = sup.check(now)
             if fault is not None:
-                res.fault = sup.stop_all(fault)
+                if self.follow_stops and rel is not None and fault.kind == "protective_stop":
+                    res.fault = self._follow_to_rest(fault, sup, sync, bs, guards, rel, seen, dt, res.t_end)
+                else:
+                    res.fault = sup.stop_all(fault)
                 return res
             sts = [sync.latest(0), sync.latest(1)]
             # Paced by the reference (left) arm's states: a late state of the other arm (latency
@@ -390,6 +405,83 @@ class DualArmController:
                     res.t_blocked = hooks.stopped_at
                     res.completed = hooks.blocked is None
                 return res
+
+    def _follow_to_rest(self, fault: Fault, sup: Supervisor, sync: StateSync, bs: list[ArmBackend],
+                        guards: list[CycleGuard], rel: Array, seen: list[int], dt: float, t_last: float) -> Fault:
+        """A protective stop on one arm of a carry: the arm brakes by itself (its states keep
+        coming); the other follows it to rest at the relative pose instead of braking on its own
+        profile, so the grasp holds. Each of the stopped arm's states gives its target (its own
+        stop profile), a cycle and FOLLOW_LEAD ahead; the healthy arm is commanded to that pose
+        times ``rel`` (IK, the command guard). Ends with the healthy arm held: once the stopped
+        arm has been at rest for SETTLE_CYCLES, on any fault of the healthy arm, when the
+        stopped arm's states go stale, if the pose is out of reach, or after FOLLOW_MAX_S."""
+        a = self.names.index(fault.arm)
+        h = 1 - a
+        arm_h = self.names[h]
+        sl = slice(6 * h, 6 * h + 6)
+        back = (lambda t: t @ rel) if a == 0 else (lambda t: t @ inv_transform(rel))
+        q_prev: Array | None = None
+        q_cmd = guards[h].last
+        at_rest, reacted, t_first, n = 0, 0.0, None, 0
+        updates = sync.updates
+        end_reason = "at rest"
+        while True:
+            st = sync.latest(a)
+            if st is not None and st.seq > seen[a]:
+                seen[a] = st.seq
+                t_first = st.t_ctrl if t_first is None else t_first
+                qa = np.asarray(st.target_q, dtype=float)
+                ahead = qa if q_prev is None else qa + (1.0 + FOLLOW_LEAD / dt) * (qa - q_prev)
+                moving = q_prev is None or float(np.max(np.abs(qa - q_prev))) > 1e-7
+                q_prev = qa
+                at_rest = 0 if moving or float(np.max(np.abs(st.qd))) > 1e-3 else at_rest + 1
+                seed = q_cmd if q_cmd is not None else sync.latest(h).q  # type: ignore[union-attr]
+                qh = self.kin.ik(arm_h, back(self.kin.fk(fault.arm, ahead, self.tcps[a])), seed, self.tcps[h],
+                                 q_min=self.limits.q_min[sl], q_max=self.limits.q_max[sl])
+                if qh is None:
+                    end_reason = "relative pose out of reach"
+                    break
+                qd = np.zeros(6) if q_cmd is None else (qh - q_cmd) / dt
+                try:
+                    qh = guards[h].command_after(1, qh, qd)
+                    bs[h].write(qh)
+                except (LimitViolation, HalError) as e:
+                    end_reason = str(e)
+                    break
+                q_cmd = qh
+                n += 1
+                if self.record:  # on the run's time axis, after its last trajectory instant
+                    self.commands.append(Command(h, t_last + n * dt, qh, qd))
+                if not reacted:
+                    reacted = sync.now()
+                    sup.stop_all(fault, keep=(arm_h,), reacted_at=reacted)
+                if at_rest >= SETTLE_CYCLES:
+                    break
+                if st.t_ctrl - t_first > FOLLOW_MAX_S:
+                    end_reason = f"still moving after {FOLLOW_MAX_S} s"
+                    break
+            if self.lockstep:
+                for b in bs:
+                    b.ack()
+                self._hold_seen = list(seen)
+            if (f := classify(bs[h], sync, h, sup.stale_after, sync.now())) is not None:
+                end_reason = f"{f.kind} on {arm_h}"
+                break
+            if sync.age(a, sync.now()) > sup.stale_after:
+                end_reason = f"{fault.arm}'s states stale"
+                break
+            updates = sync.wait(updates, dt if not self.lockstep else 0.05)
+            if self.lockstep:
+                while not all(b.cycles > b.acked or not b.state_link for b in bs):  # type: ignore[attr-defined]
+                    updates = sync.wait(updates, 0.05)
+                for b in bs:
+                    b.settle()  # type: ignore[attr-defined]
+        bs[h].hold()
+        if not reacted:
+            sup.stop_all(fault)
+        fault.reaction = f"{arm_h} followed it to rest ({end_reason})"
+        log.warning("%s followed %s's protective stop: %s", arm_h, fault.arm, end_reason)
+        return fault
 
     # -- tasks --------------------------------------------------------------------------------------
 

@@ -67,10 +67,12 @@ class Fault:
     other_states_between: int = 0  # other arms' states that arrived between news and stop
     cycles_to_stop: float = 0.0  # (stopped_at - news_at) / period
     cause: str = ""  # what the arm's states showed once settled, when it says more than the news
+    reaction: str = ""  # how the other arms stopped, if not simply held (followed it to rest)
 
     def __str__(self) -> str:
         why = f"; then {self.cause}" if self.cause else ""
-        return f"{self.arm}:{self.kind} ({self.detail}{why})"
+        how = f"; {self.reaction}" if self.reaction else ""
+        return f"{self.arm}:{self.kind} ({self.detail}{why}{how})"
 
 
 def classify(backend: ArmBackend, sync: StateSync, i: int, stale_after: float, now: float) -> Fault | None:
@@ -124,10 +126,16 @@ class Supervisor:
                 return f
         return None
 
-    def stop_all(self, fault: Fault) -> Fault:
-        """Hold every arm, the healthy ones first; records the reaction in ``fault``."""
+    def stop_all(self, fault: Fault, keep: Sequence[str] = (), reacted_at: float = 0.0) -> Fault:
+        """Hold every arm, the healthy ones first; records the reaction in ``fault``. ``keep``:
+        arms not held because the caller commands them on (following the faulted arm to rest),
+        ``reacted_at`` the host time their first such command went out."""
         order = sorted(self.backends, key=lambda b: b.name == fault.arm)
+        if reacted_at:
+            fault.stopped_at = reacted_at
         for b in order:
+            if b.name in keep:
+                continue
             b.hold()
             if b.name != fault.arm and not fault.stopped_at:
                 fault.stopped_at = self.sync.now()
@@ -145,7 +153,8 @@ class Supervisor:
         fault.other_states_between = n
         fault.cycles_to_stop = (fault.stopped_at - fault.news_at) / self.backends[0].period
         self.faults.append(fault)
-        log.warning("fault on %s: %s (%s); all arms holding", fault.arm, fault.kind, fault.detail)
+        log.warning("fault on %s: %s (%s); %s", fault.arm, fault.kind, fault.detail,
+                    f"{', '.join(keep)} following it to rest" if keep else "all arms holding")
         return fault
 
     # -- recovery -------------------------------------------------------------------------------

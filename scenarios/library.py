@@ -40,20 +40,25 @@ def undisturbed(kind: str, *, arms: tuple[str, ...] = ("left", "right"), rel_mm:
             o.within_limits(), o.commands_continuous(), o.no_collision(), *(o.stream_no_gap(a) for a in arms))
 
 
+STOP_KEPT_MM, STOP_KEPT_DEG = 1.5, 0.2  # mm, deg: relative pose through a protective stop (held: 8-10 mm)
+
 for arm in ("left", "right"):
     register(Scenario(
         f"protective_stop_{arm}",
-        f"Protective stop (C153 code, injected text) on the {arm} arm mid-carry: the other arm is held at "
-        "once, both at rest, the lockout is waited out, unlocked, and the carry completes.",
+        f"Protective stop (C153 code, injected text) on the {arm} arm mid-carry: the other arm follows it "
+        "to rest at the relative pose (no regrasp), the lockout is waited out, unlocked, and the carry "
+        "completes.",
         ({"kind": "protective_stop", "arm": arm},),
-        stop_and_recover(arm, {"protective_stop"}, kind="protective_stop"),
+        (*stop_and_recover(arm, {"protective_stop"}, kind="protective_stop"),
+         o.pose_kept_through_stop(STOP_KEPT_MM, STOP_KEPT_DEG)),
         tags=("safety",)))
 
 register(Scenario(
     "protective_stop_left_cb3",
     "Protective stop on the left arm of a UR10 (CB3, 125 Hz) cell mid-carry: as on the e-Series.",
     ({"kind": "protective_stop", "arm": "left"},),
-    stop_and_recover("left", {"protective_stop"}, kind="protective_stop"),
+    (*stop_and_recover("left", {"protective_stop"}, kind="protective_stop"),
+     o.pose_kept_through_stop(STOP_KEPT_MM, STOP_KEPT_DEG)),
     model="ur10", tags=("safety",)))
 
 register(Scenario(

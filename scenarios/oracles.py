@@ -119,6 +119,25 @@ def relative_pose_error(max_mm: float, max_deg: float, min_samples: int = 100, s
     return Oracle(f"relative pose error < {max_mm} mm", f)
 
 
+def pose_kept_through_stop(max_mm: float, max_deg: float, window: float = 1.0) -> Oracle:
+    """Physics relative pose error from the last trajectory instant of the first run a fault
+    stopped until ``window`` s later (both arms at rest by then; a protective stop's lockout
+    holds them there): a stop that keeps the grasp."""
+    def f(rec) -> Verdict:  # noqa: ANN001
+        r = next((r for r in rec.runs if r.fault is not None and r.label == "carry" and r.cycles), None)
+        if r is None:
+            return Verdict(False, "no carry run was stopped by a fault")
+        t0 = r.t_ctrl_start + r.t_end
+        _, dp, dr = relative_errors(rec, rec.c.kin, rec.task.rel, t0 - rec.c.period, t0 + window)
+        if len(dp) < 10:
+            return Verdict(False, f"only {len(dp)} samples through the stop")
+        mm, deg = dp.max() * 1e3, math.degrees(dr.max())
+        return Verdict(mm < max_mm and deg < max_deg, f"through the stop max {mm:.3f} mm / {deg:.4f} deg, "
+                       f"at rest {dp[-1] * 1e3:.3f} mm (bound {max_mm} mm / {max_deg} deg)")
+
+    return Oracle(f"relative pose kept through the stop < {max_mm} mm", f)
+
+
 def task_completed(tol_mm: float = 2.0, min_recoveries: int = 0) -> Oracle:
     """The carry completed (after at least ``min_recoveries`` recoveries) with the left TCP at the goal."""
     def f(rec) -> Verdict:  # noqa: ANN001

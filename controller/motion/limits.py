@@ -160,6 +160,11 @@ class CommandGuard:
     def reset(self, q: Array | None = None) -> None:
         self._prev = None if q is None else np.array(q, dtype=float)
 
+    @property
+    def last(self) -> Array | None:
+        """The last accepted target (None before the first)."""
+        return None if self._prev is None else self._prev.copy()
+
     def command(self, q: Array, qd: Array | None = None, qdd: Array | None = None) -> Array:
         v = check(self.limits, q, qd, qdd)
         q = np.asarray(q, dtype=float)

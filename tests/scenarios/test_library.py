@@ -86,3 +86,18 @@ def test_cli_lists_the_library_and_exits_nonzero_on_a_failed_oracle(capsys, monk
     assert main(["scenario", "run", "protective_stop_left", "--seed", "7", "--record", "/tmp/x.rrd"]) == 1
     assert seen == {"name": "protective_stop_left", "seed": 7, "record": "/tmp/x.rrd"}
     assert "FAIL" in capsys.readouterr().out
+
+
+@pytest.mark.integration
+def test_holding_instead_of_following_breaks_the_grasp(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The protective stop scenarios' through-the-stop oracle fails when the healthy arm is simply
+    held (it brakes on its own profile, the stopped arm on the safety system's): the follow is
+    what keeps the grasp, and the regrasp comes back without it."""
+    from controller.dual import DualArmController
+
+    monkeypatch.setattr(DualArmController, "follow_stops", False)
+    rep = run(get("protective_stop_left"), seed=1)
+    kept = next(v for v in rep["oracles"] if v["name"].startswith("relative pose kept through the stop"))
+    print(kept["figure"])
+    assert not kept["ok"]
+    assert [v["ok"] for v in rep["oracles"] if v is not kept] == [True] * (len(rep["oracles"]) - 1)
