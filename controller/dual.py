@@ -80,6 +80,8 @@ FOLLOW_MAX_S = 1.0  # controller s a healthy arm follows a protectively stopped 
 # 2 ms 0.92 mm, 4 ms 0.54 mm, 6 ms overshoots (0.53 mm left at rest: a regrasp); UR10 (8 ms
 # cycles) 4 ms 1.14 mm, 8 ms 0.87 mm, 10 ms 0.87 mm, 16 ms 1.40 mm.
 FOLLOW_LEAD = 0.002
+FOLLOW_SETTLE_SPEED = 0.05  # rad/s per joint: the follower's last approach once the stopped arm is at rest
+FOLLOW_CONVERGED = 2e-5  # rad: the follower is at its last target (its hold would stop it short)
 REL_TOL = (1e-4, 1e-3)  # m, rad: the relative pose is re-established beyond this
 REL_PLAN_TOL = 2e-3  # m / rad: a measured start this close to the relative pose is planned from
 EXECUTIONS = ("stream", "forward")  # one servo target per cycle | the robots interpolate (controller.forward)
@@ -413,7 +415,7 @@ class DualArmController:
         profile, so the grasp holds. Each of the stopped arm's states gives its target (its own
         stop profile), a cycle and FOLLOW_LEAD ahead; the healthy arm is commanded to that pose
         times ``rel`` (IK, the command guard). Ends with the healthy arm held: once the stopped
-        arm has been at rest for SETTLE_CYCLES, on any fault of the healthy arm, when the
+        arm has been at rest and the follower at its target for SETTLE_CYCLES, on any fault of the healthy arm, when the
         stopped arm's states go stale, if the pose is out of reach, or after FOLLOW_MAX_S."""
         a = self.names.index(fault.arm)
         h = 1 - a
@@ -421,6 +423,7 @@ class DualArmController:
         sl = slice(6 * h, 6 * h + 6)
         back = (lambda t: t @ rel) if a == 0 else (lambda t: t @ inv_transform(rel))
         q_prev: Array | None = None
+        t_prev, step_prev, latched = 0.0, np.inf, False
         q_cmd = guards[h].last
         at_rest, reacted, t_first, n = 0, 0.0, None, 0
         updates = sync.updates
@@ -431,9 +434,19 @@ class DualArmController:
                 seen[a] = st.seq
                 t_first = st.t_ctrl if t_first is None else t_first
                 qa = np.asarray(st.target_q, dtype=float)
-                ahead = qa if q_prev is None else qa + (1.0 + FOLLOW_LEAD / dt) * (qa - q_prev)
-                moving = q_prev is None or float(np.max(np.abs(qa - q_prev))) > 1e-7
-                q_prev = qa
+                k = 1 if q_prev is None else max(1, round((st.t_ctrl - t_prev) / dt))  # cycles since the last state
+                step = np.inf if q_prev is None else float(np.max(np.abs(qa - q_prev))) / k
+                # A braking arm's target steps only shrink; one that grows is the safety system
+                # re-latching the target where the joints are, at rest: from then on the joints.
+                latched = latched or step > 1.5 * step_prev + 1e-5
+                moving = step > 1e-7 and not latched
+                if latched:
+                    ahead = np.asarray(st.q, dtype=float)
+                elif q_prev is None:  # the news: its velocity from the joints
+                    ahead = qa + (dt + FOLLOW_LEAD) * np.asarray(st.qd, dtype=float)
+                else:
+                    ahead = qa + ((dt + FOLLOW_LEAD) / (k * dt)) * (qa - q_prev)
+                q_prev, t_prev, step_prev = qa, st.t_ctrl, step
                 at_rest = 0 if moving or float(np.max(np.abs(st.qd))) > 1e-3 else at_rest + 1
                 seed = q_cmd if q_cmd is not None else sync.latest(h).q  # type: ignore[union-attr]
                 qh = self.kin.ik(arm_h, back(self.kin.fk(fault.arm, ahead, self.tcps[a])), seed, self.tcps[h],
@@ -441,14 +454,26 @@ class DualArmController:
                 if qh is None:
                     end_reason = "relative pose out of reach"
                     break
-                qd = np.zeros(6) if q_cmd is None else (qh - q_cmd) / dt
+                if latched and q_cmd is not None:  # close the last gap gently
+                    gap = qh - q_cmd
+                    top = FOLLOW_SETTLE_SPEED * k * dt
+                    qh = q_cmd + gap * min(1.0, top / max(float(np.max(np.abs(gap))), 1e-12))
+                    moving = moving or float(np.max(np.abs(gap))) > top
+                if q_cmd is not None:  # never beyond the joint speed limits: lag a little rather than stop
+                    gap = qh - q_cmd
+                    top = 0.95 * self.limits.qd_max[sl] * k * dt
+                    qh = q_cmd + gap * min(1.0, float(np.min(top / np.maximum(np.abs(gap), 1e-12))))
+                qd = np.zeros(6) if q_cmd is None else (qh - q_cmd) / (k * dt)
                 try:
-                    qh = guards[h].command_after(1, qh, qd)
+                    qh = guards[h].command_after(k, qh, qd)
                     bs[h].write(qh)
                 except (LimitViolation, HalError) as e:
                     end_reason = str(e)
                     break
                 q_cmd = qh
+                sth = sync.latest(h)
+                if sth is not None and float(np.max(np.abs(sth.q - qh))) > FOLLOW_CONVERGED:
+                    at_rest = 0  # the follower itself has not arrived yet
                 n += 1
                 if self.record:  # on the run's time axis, after its last trajectory instant
                     self.commands.append(Command(h, t_last + n * dt, qh, qd))

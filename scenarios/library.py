@@ -40,7 +40,9 @@ def undisturbed(kind: str, *, arms: tuple[str, ...] = ("left", "right"), rel_mm:
             o.within_limits(), o.commands_continuous(), o.no_collision(), *(o.stream_no_gap(a) for a in arms))
 
 
-STOP_KEPT_MM, STOP_KEPT_DEG = 1.5, 0.2  # mm, deg: relative pose through a protective stop (held: 8-10 mm)
+# mm, deg: relative pose through a protective stop (held, not followed: 8-10 mm); 0.43-0.74 mm /
+# 0.07 deg in lockstep, up to 1.1 mm / 0.22 deg in real time on a loaded host
+STOP_KEPT_MM, STOP_KEPT_DEG = 1.5, REL_DEG
 
 for arm in ("left", "right"):
     register(Scenario(

@@ -4,8 +4,9 @@ Starts ``urhil emulate`` (two UR10e, powered, on a free loopback /24) in its own
 would run beside a real controller; the dual-arm controller (controller/) connects over TCP
 only, moves both arms to the carry start, runs a bimanual carry (the left TCP 0.3 m along +y,
 the right keeping its pose relative to the left), injects a protective stop on the left arm
-mid-path through the emulator's control endpoint, stops both, recovers (5 s lockout, unlock,
-program restart, re-plan from where the arms are), completes the path and reports.
+mid-path through the emulator's control endpoint; the right arm follows the stopped left to rest
+at the relative pose; recovers (5 s lockout, unlock, program restart, re-plan from where the arms
+are), completes the path and reports.
 """
 
 from __future__ import annotations
@@ -105,8 +106,9 @@ def main(model: str = "ur10e") -> int:
         res = c.carry([goal], rel=rel, tcp_speed=0.25)
         c.on_cycle = None
         for f in res.faults:
-            print(f"  fault on {f.arm}: {f.kind}; the other arm's stop was sent {f.cycles_to_stop:.3f} cycles "
-                  f"({(f.stopped_at - f.news_at) * 1e6:.0f} us) after the state showing it arrived")
+            print(f"  fault on {f.arm}: {f.kind}; {f.reaction or 'the other arm held'}: its first command went "
+                  f"out {f.cycles_to_stop:.3f} cycles ({(f.stopped_at - f.news_at) * 1e6:.0f} us) after the "
+                  "state showing the fault arrived")
         print(f"  carry {'completed' if res.completed else 'NOT completed'} after {res.recoveries} recovery "
               f"({time.perf_counter() - t:.1f} s wall)")
         t_l = kin.fk("left", c.q()[:6])
@@ -117,6 +119,13 @@ def main(model: str = "ur10e") -> int:
         if len(dp):
             print(f"  relative pose error (physics, carry segments): max {dp.max() * 1e3:.3f} mm, "
                   f"RMS {np.sqrt(np.mean(dp**2)) * 1e3:.3f} mm, max {math.degrees(dr.max()):.4f} deg")
+        stopped = [x for x in res.runs if x.fault is not None and x.label == "carry"]
+        if stopped:
+            t0 = stopped[0].t_ctrl_start + stopped[0].t_end
+            dp_s, _ = _rel_errors(ctl, kin, rel, [(t0, t0 + 1.0)])
+            if len(dp_s):
+                print(f"  relative pose through the stop: max {dp_s.max() * 1e3:.3f} mm, at rest {dp_s[-1] * 1e3:.3f} mm; "
+                      f"runs: {' -> '.join(x.label for x in res.runs)}")
         cost = np.concatenate([x.cost_ns for x in res.runs]) / 1e3
         skew = np.abs(np.concatenate([x.skew for x in res.runs])) * 1e6
         print(f"  control loop cost per cycle: median {np.median(cost):.0f} us, p99 {np.percentile(cost, 99):.0f} us")
