@@ -85,3 +85,17 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     # --no-loadscope-reorder one worker starts on it at once: it is the longest unit of work,
     # and started last it would run alone at the end.
     items.sort(key=lambda item: not _module(item).endswith(REALTIME_MODULES))
+
+
+def pytest_runtest_logreport(report: pytest.TestReport) -> None:
+    """Say why a test was rerun: pytest-rerunfailures names reruns (-rR) but drops their
+    failure, and a flake that passes on its rerun must still leave its reason in the CI log."""
+    import os
+    import sys
+
+    if report.outcome != "rerun" or report.longrepr is None or os.environ.get("PYTEST_XDIST_WORKER"):
+        return  # (an xdist worker's report is said once, by the controller that receives it)
+    lines = str(report.longrepr).splitlines()
+    why = [line for line in lines if line.startswith("E ")][:6] or lines[-4:]
+
+    sys.stderr.write(f"\nRERUN {report.nodeid} ({report.when}):\n" + "\n".join(why) + "\n")
