@@ -253,12 +253,10 @@ class UrRtdeBackend:
         # protective stop has just stopped busy-waits (GIL held) for its ready flag, up to ~1 s.
         if not c.isProgramRunning():
             raise HalError(f"{self.name}: ur_rtde's control script is not running")
-        try:
-            ok = c.servoJ(q.tolist(), 0.5, 0.5, self.period, SERVO_LOOKAHEAD, SERVO_GAIN)
-        except RuntimeError as e:
+        try:  # streamed: a refusal (False) of an earlier target raises here (urrtde_control)
+            c.stream("servoJ", q.tolist(), 0.5, 0.5, self.period, SERVO_LOOKAHEAD, SERVO_GAIN)
+        except RuntimeError as e:  # (speed and acceleration: not used by servoj)
             raise HalError(f"{self.name}: servoJ: {e}") from e
-        if ok is False:  # (speed and acceleration: not used by servoj)
-            raise HalError(f"{self.name}: servoJ refused (script not running?)")
 
     def hold(self) -> None:
         """Stop and hold: servoStop sent from a worker thread (see the module doc), at once."""

@@ -92,6 +92,7 @@ class ControlProcess:
             theirs.close()
         self._conn = Connection(ours.detach())
         self._lock = threading.Lock()
+        self._pending = 0  # streamed calls not answered yet
         try:
             self._answer("RTDEControlInterface", timeout)
         except RuntimeError:
@@ -116,11 +117,39 @@ class ControlProcess:
 
     def call(self, name: str, *args: Any, timeout: float = CALL_TIMEOUT) -> Any:
         with self._lock:
+            self._collect(timeout)  # the answers of the streamed calls first
             try:
                 self._conn.send((name, args))
             except OSError as e:
                 raise self._ended() from e
             return self._answer(name, timeout)
+
+    def stream(self, name: str, *args: Any) -> None:
+        """Send a call without waiting for its answer (a servo target each cycle: a round trip
+        to the child would delay the other arm's target by a scheduling slice on a busy host).
+        Answers are collected by the next calls; a failed one raises there."""
+        with self._lock:
+            self._collect(0.0)
+            try:
+                self._conn.send((name, args))
+            except OSError as e:
+                raise self._ended() from e
+            self._pending += 1
+
+    def _collect(self, timeout: float) -> None:
+        """Read the streamed calls' answers: all (timeout > 0: waiting for them) or those in."""
+        failed = None
+        while self._pending and (timeout > 0 or self._conn.poll(0)):
+            self._pending -= 1
+            try:
+                value = self._answer("servo target", timeout if timeout > 0 else CALL_TIMEOUT)
+            except RuntimeError as e:
+                failed = str(e)
+                continue
+            if value is False:
+                failed = "refused (script not running?)"
+        if failed is not None:
+            raise RuntimeError(f"ur_rtde streamed call: {failed}")
 
     def _read_status(self) -> tuple[bool, bool, int]:
         up, running, drops = STATUS.unpack_from(self._status, 0)

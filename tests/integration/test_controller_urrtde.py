@@ -60,7 +60,10 @@ def test_coordinated_carry_on_ur_rtde(start_emulator) -> None:
         lags = [stream_lag(emu, c, runs[-1], arm) for arm in (0, 1)]
         print(f"ur_rtde: stream lag (cycles, median residual rad) left {lags[0]}, right {lags[1]}; "
               f"p95 {np.percentile(dp, 95) * 1e3:.3f} mm {math.degrees(np.percentile(dr, 95)):.4f} deg")
-        assert lags[0][0] == lags[1][0] and lags[0][1] < 5e-3 and lags[1][1] < 5e-3
+        # ur_rtde's script applies a target 2-3 cycles on; each target passes the arm's own control
+        # process (controller/hal/urrtde_control.py), so on a loaded host one arm's best-fit lag
+        # can flip to the neighbouring cycle (seen: 3 and 2, p95 0.45 mm): the pose bound decides.
+        assert abs(lags[0][0] - lags[1][0]) <= 1 and lags[0][1] < 5e-3 and lags[1][1] < 5e-3
         assert np.percentile(dp, 95) < 1e-3 and math.degrees(np.percentile(dr, 95)) < 0.15
         assert dp.max() < 1e-2
         t_l = c.kin.fk("left", c.q()[:6])
