@@ -88,14 +88,20 @@ def test_fault_mid_carry_on_ur_rtde(start_emulator, fault: str, arm: str, model:
         c.close()
 
 
+def _ur_rtde_cell(start_emulator):  # noqa: ANN001, ANN202
+    """A fresh UR10e cell and a connected controller on the ur_rtde backend."""
+    emu = start_emulator("--model", "ur10e", "--boot", "running")
+    c = controller_for(emu, "ur10e", backend="ur_rtde", stale_after=0.25)
+    c.connect()
+    return emu, c
+
+
 def test_servo_targets_across_a_dropped_rtde_link_never_hang(start_emulator) -> None:
     """ur_rtde across a cut RTDE link: each servo target returns (or raises HalError) within a
     second, never hangs. ur_rtde's control interface then reconnects forever (urrtde_control), so
     the backend reports the control link down until start_control has replaced it; the receive
     interface reconnects by itself."""
-    emu = start_emulator("--model", "ur10e", "--boot", "running")
-    c = controller_for(emu, "ur10e", backend="ur_rtde", stale_after=0.25)
-    c.connect()
+    emu, c = _ur_rtde_cell(start_emulator)
     try:
         b = c.backends[0]
         q = c.q()[:6]
@@ -135,9 +141,7 @@ def test_a_crashed_control_process_is_a_failed_call_not_a_crashed_controller(sta
     and start_control brings a fresh one."""
     import signal
 
-    emu = start_emulator("--model", "ur10e", "--boot", "running")
-    c = controller_for(emu, "ur10e", backend="ur_rtde", stale_after=0.25)
-    c.connect()
+    emu, c = _ur_rtde_cell(start_emulator)
     try:
         b = c.backends[0]
         q = c.q()[:6]
