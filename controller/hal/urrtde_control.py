@@ -9,7 +9,9 @@ and resets the stop flag, so ``disconnect()`` races it and was seen to crash the
 sockets close with it. It also keeps ur_rtde's GIL-holding waits (a re-upload: 100-170 ms) out
 of the controller's process.
 
-Protocol: calls go over a pipe as ``(method, args)`` and come back as ``(ok, value)``. A thread in
+Protocol: calls go over a socket pair as ``(method, args)`` and come back as ``(ok, value)``;
+servo targets are streamed (their answers collected by later calls); a call left unanswered past
+its timeout kills the child. A thread in
 the child publishes ``isConnected`` and ``isProgramRunning`` (and counts the link's drops) into
 shared memory every ``STATUS_PERIOD`` s, so the supervisor reads them every cycle without a
 round trip. A dead child
@@ -106,7 +108,8 @@ class ControlProcess:
 
     def _answer(self, what: str, timeout: float) -> Any:
         try:
-            if not self._conn.poll(timeout):
+            if not self._conn.poll(timeout):  # wedged: a late answer would be taken for the next call's
+                self.kill()
                 raise RuntimeError(f"ur_rtde {what}: no answer from the control process in {timeout} s")
             ok, value = self._conn.recv()
         except (EOFError, OSError) as e:
