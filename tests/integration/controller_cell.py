@@ -17,6 +17,12 @@ from scenarios.tasks import CarryTask, pose, relative_errors, standard_carry  # 
 
 MODELS = ["ur10e", "ur10"]
 
+# m: the 95th percentile of the relative pose error of a real-time carry on ur_rtde. Idle host
+# 0.25-0.34 mm; beside the other xdist worker's lockstep scenarios CI saw 1.03-1.20 mm (late
+# states: ur_rtde's receive interface shares the controller's process). A stream a cycle out of
+# step costs ~0.5 mm at 0.25 m/s, a held arm in a stop 8 mm: 1.5 mm still tells those apart.
+UR_RTDE_P95 = 1.5e-3
+
 
 def all_within_limits(c: DualArmController) -> None:
     """Every command the controller sent was within its joint limits."""

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from controller.motion import check
-from tests.integration.controller_cell import controller_for, relative_errors, standard_carry
+from tests.integration.controller_cell import UR_RTDE_P95, controller_for, relative_errors, standard_carry
 
 pytest.importorskip("rtde_control")
 
@@ -64,7 +64,7 @@ def test_coordinated_carry_on_ur_rtde(start_emulator) -> None:
         # process (controller/hal/urrtde_control.py), so on a loaded host one arm's best-fit lag
         # can flip to the neighbouring cycle (seen: 3 and 2, p95 0.45 mm): the pose bound decides.
         assert abs(lags[0][0] - lags[1][0]) <= 1 and lags[0][1] < 5e-3 and lags[1][1] < 5e-3
-        assert np.percentile(dp, 95) < 1e-3 and math.degrees(np.percentile(dr, 95)) < 0.15
+        assert np.percentile(dp, 95) < UR_RTDE_P95 and math.degrees(np.percentile(dr, 95)) < 0.15
         assert dp.max() < 1e-2
         t_l = c.kin.fk("left", c.q()[:6])
         assert np.linalg.norm(t_l[:3, 3] - task.goal[:3, 3]) < 2e-3

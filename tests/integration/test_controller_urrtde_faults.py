@@ -20,7 +20,7 @@ import pytest
 
 from controller.hal import HalError
 from scenarios.tasks import carry_errors
-from tests.integration.controller_cell import carry_with_fault, controller_for, standard_carry
+from tests.integration.controller_cell import UR_RTDE_P95, carry_with_fault, controller_for, standard_carry
 from tests.integration.test_controller_faults import rest_time
 
 pytest.importorskip("rtde_control")
@@ -83,7 +83,7 @@ def test_fault_mid_carry_on_ur_rtde(start_emulator, fault: str, arm: str, model:
         dp, dr = carry_errors(emu, c.kin, type(res)(True, done, [], 0), task.rel)
         print(f"ur_rtde {fault}/{arm}: resumed carry relative pose error max {dp.max() * 1e3:.3f} mm, "
               f"p95 {np.percentile(dp, 95) * 1e3:.3f} mm")
-        assert len(dp) > 100 and np.percentile(dp, 95) < 1e-3 and dp.max() < 1e-2  # as test_controller_urrtde
+        assert len(dp) > 100 and np.percentile(dp, 95) < UR_RTDE_P95 and dp.max() < 1e-2  # as test_controller_urrtde
     finally:
         c.close()
 
