@@ -92,6 +92,12 @@ SEARCH_EVERY = 10  # checks of a blocked path per detour search (the rest: is it
 PAUSES_PER_CYCLE = 10  # lockstep: planner pauses (configurations, candidates) per cell cycle between runs
 
 
+def _toward(q: Array, goal: Array, step_max: float | Array) -> Array:
+    """From q toward goal, along the straight line, no joint further than step_max."""
+    gap = goal - q
+    return q + gap * min(1.0, float(np.min(step_max / np.maximum(np.abs(gap), 1e-12))))
+
+
 class CycleGuard(CommandGuard):
     """CommandGuard whose step check spans the cycles since the previous command: a loop that
     missed a cycle sends a target two cycles on, which the arm reaches at the same speed."""
@@ -415,8 +421,9 @@ class DualArmController:
         profile, so the grasp holds. Each of the stopped arm's states gives its target (its own
         stop profile), a cycle and FOLLOW_LEAD ahead; the healthy arm is commanded to that pose
         times ``rel`` (IK, the command guard). Ends with the healthy arm held: once the stopped
-        arm has been at rest and the follower at its target for SETTLE_CYCLES, on any fault of the healthy arm, when the
-        stopped arm's states go stale, if the pose is out of reach, or after FOLLOW_MAX_S."""
+        arm has been at rest and the follower at its target for SETTLE_CYCLES, on any fault of
+        the healthy arm, when the stopped arm's states go stale, if the pose is out of reach, or
+        after FOLLOW_MAX_S."""
         a = self.names.index(fault.arm)
         h = 1 - a
         arm_h = self.names[h]
@@ -455,14 +462,10 @@ class DualArmController:
                     end_reason = "relative pose out of reach"
                     break
                 if latched and q_cmd is not None:  # close the last gap gently
-                    gap = qh - q_cmd
-                    top = FOLLOW_SETTLE_SPEED * k * dt
-                    qh = q_cmd + gap * min(1.0, top / max(float(np.max(np.abs(gap))), 1e-12))
-                    moving = moving or float(np.max(np.abs(gap))) > top
+                    moving = moving or float(np.max(np.abs(qh - q_cmd))) > FOLLOW_SETTLE_SPEED * k * dt
+                    qh = _toward(q_cmd, qh, FOLLOW_SETTLE_SPEED * k * dt)
                 if q_cmd is not None:  # never beyond the joint speed limits: lag a little rather than stop
-                    gap = qh - q_cmd
-                    top = 0.95 * self.limits.qd_max[sl] * k * dt
-                    qh = q_cmd + gap * min(1.0, float(np.min(top / np.maximum(np.abs(gap), 1e-12))))
+                    qh = _toward(q_cmd, qh, 0.95 * self.limits.qd_max[sl] * k * dt)
                 qd = np.zeros(6) if q_cmd is None else (qh - q_cmd) / (k * dt)
                 try:
                     qh = guards[h].command_after(k, qh, qd)

@@ -152,23 +152,6 @@ def task_completed(tol_mm: float = 2.0, min_recoveries: int = 0) -> Oracle:
     return Oracle("task completed" + (" after recovery" if min_recoveries else ""), f)
 
 
-def safe_outcome(words: Iterable[str], tol_mm: float = 2.0) -> Oracle:
-    """A fault the controller may not recover from: either the carry completed after a recovery
-    with the left TCP at the goal, or the task failed with an error naming the cause (one of
-    ``words``); never a success without recovery, nor an unrelated error."""
-    words = tuple(w.lower() for w in words)
-
-    def f(rec) -> Verdict:  # noqa: ANN001
-        if rec.result is not None and rec.result.completed and rec.final_q is not None:
-            d = float(np.linalg.norm(rec.c.kin.fk("left", rec.final_q[:6])[:3, 3] - rec.task.goal[:3, 3])) * 1e3
-            n = rec.result.recoveries
-            return Verdict(n >= 1 and d < tol_mm, f"completed after {n} recoveries, left TCP {d:.2f} mm from the goal")
-        why = rec.error or "carry gave up"
-        return Verdict(any(w in why.lower() for w in words), f"not completed: {why} (must name {'/'.join(words)})")
-
-    return Oracle("safe outcome: recovered, or a clear error", f)
-
-
 def within_limits() -> Oracle:
     """Every command the task sent was within the joint position and speed limits."""
     def f(rec) -> Verdict:  # noqa: ANN001

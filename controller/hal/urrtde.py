@@ -68,7 +68,7 @@ class UrRtdeBackend:
         if lockstep:
             raise HalError("clock: lockstep needs backend: own (ur_rtde cannot answer the lockstep register)")
         self.name, self.host = name, host
-        self._rr, self._rc, self._dc = _import()
+        self._rr, _, self._dc = _import()  # rtde_control itself is imported by the control process
         self.period = 0.002
         self.recv: Any = None
         self.ctrl: ControlProcess | None = None

@@ -11,10 +11,9 @@ of the controller's process.
 
 Protocol: calls go over a socket pair as ``(method, args)`` and come back as ``(ok, value)``;
 servo targets are streamed (their answers collected by later calls); a call left unanswered past
-its timeout kills the child. A thread in
-the child publishes ``isConnected`` and ``isProgramRunning`` (and counts the link's drops) into
-shared memory every ``STATUS_PERIOD`` s, so the supervisor reads them every cycle without a
-round trip. A dead child
+its timeout kills the child. A thread in the child publishes ``isConnected`` and
+``isProgramRunning`` (and counts the link's drops) into shared memory every ``STATUS_PERIOD``
+s, so the supervisor reads them every cycle without a round trip. A dead child
 (crashed or killed) makes every call raise ``RuntimeError``, as a failed ur_rtde call does.
 """
 
@@ -164,9 +163,6 @@ class ControlProcess:
 
     def isProgramRunning(self) -> bool:  # noqa: N802
         return self.alive and self._read_status()[1]
-
-    def servoJ(self, *args: Any) -> Any:  # noqa: N802
-        return self.call("servoJ", *args)
 
     def servoStop(self, *args: Any) -> Any:  # noqa: N802
         return self.call("servoStop", *args)
