@@ -19,9 +19,10 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests" / "urscript"))
 
+from urhil.emulator import config  # noqa: E402
+from urhil.emulator.cell import Cell  # noqa: E402
+
 from bench._stats import summary  # noqa: E402
-from emulator import config  # noqa: E402
-from emulator.cell import Cell  # noqa: E402
 
 VERSIONS = {"ur10e": (5, 15, 0, 114234), "ur10": (3, 15, 8, 106339)}
 

@@ -30,17 +30,18 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from urhil.controller.kinematics import CellKinematics  # noqa: E402
+from urhil.controller.motion import JointLimits, carry_trajectory  # noqa: E402
+from urhil.controller.perception.distance import DistanceQuery  # noqa: E402
+from urhil.controller.perception.geometry import ArmGeometry, HeldObject  # noqa: E402
+from urhil.controller.perception.monitor import MonitorConfig, ObstacleMonitor  # noqa: E402
+from urhil.controller.perception.occupancy import OccupancyMap, SelfFilter  # noqa: E402
+from urhil.controller.perception.replan import Replanner  # noqa: E402
+from urhil.controller.perception.synthetic import Box, Camera, capsule_points, cell_surfaces  # noqa: E402
+from urhil.models.cell import dual_cell  # noqa: E402
+from urhil.scenarios.tasks import standard_carry  # noqa: E402
+
 from bench._stats import summary  # noqa: E402
-from controller.kinematics import CellKinematics  # noqa: E402
-from controller.motion import JointLimits, carry_trajectory  # noqa: E402
-from controller.perception.distance import DistanceQuery  # noqa: E402
-from controller.perception.geometry import ArmGeometry, HeldObject  # noqa: E402
-from controller.perception.monitor import MonitorConfig, ObstacleMonitor  # noqa: E402
-from controller.perception.occupancy import OccupancyMap, SelfFilter  # noqa: E402
-from controller.perception.replan import Replanner  # noqa: E402
-from controller.perception.synthetic import Box, Camera, capsule_points, cell_surfaces  # noqa: E402
-from models.cell import dual_cell  # noqa: E402
-from scenarios.tasks import standard_carry  # noqa: E402
 
 BOX = Box((-0.055, -0.155, 0.0), (0.055, -0.055, 0.315))
 ROOM_FLOOR = Box((-4.0, -4.0, -0.6), (4.0, 4.0, -0.5))
@@ -70,10 +71,10 @@ def timed(f, n: int) -> list[float]:  # noqa: ANN001
 def scenarios(n: int, clock: str | None) -> None:
     import logging
 
-    from scenarios.base import get
-    from scenarios.library import HELD_R
-    from scenarios.runner import evaluate, execute
-    from scenarios.scene_oracles import clearances
+    from urhil.scenarios.base import get
+    from urhil.scenarios.library import HELD_R
+    from urhil.scenarios.runner import evaluate, execute
+    from urhil.scenarios.scene_oracles import clearances
 
     logging.disable(logging.WARNING)  # TOP-RA's per-candidate warnings
     for name in ("obstacle_box_push", "obstacle_box_push_cb3", "obstacle_wall", "obstacle_wall_cb3"):

@@ -21,8 +21,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from scenarios.base import all_scenarios, get  # noqa: E402
-from scenarios.runner import evaluate, execute  # noqa: E402
+from urhil.scenarios.base import all_scenarios, get  # noqa: E402
+from urhil.scenarios.runner import evaluate, execute  # noqa: E402
 
 
 def digest(rec) -> dict[str, str]:  # noqa: ANN001

@@ -27,8 +27,8 @@ def _confirm(arm: str, what: str) -> bool:
 
 def carry_task(kin, length: float = 0.3):  # noqa: ANN001, ANN201
     """The standard carry: TCPs 0.4 m apart in front of the bases, facing; the left goes +y."""
-    from controller.kinematics import inv_transform
-    from models.kinematics import rpy_to_matrix
+    from urhil.controller.kinematics import inv_transform
+    from urhil.models.kinematics import rpy_to_matrix
 
     def pose(xyz: tuple[float, float, float], rot: np.ndarray) -> np.ndarray:
         t = np.eye(4)
@@ -47,8 +47,8 @@ def carry_task(kin, length: float = 0.3):  # noqa: ANN001, ANN201
 
 
 def _control(args: argparse.Namespace) -> int:
-    from controller.config import build_controller, load
-    from controller.hal import HalError
+    from urhil.controller.config import build_controller, load
+    from urhil.controller.hal import HalError
 
     cfg = load(args.config)
     c = build_controller(cfg, confirm=_confirm)
@@ -80,9 +80,9 @@ def _control(args: argparse.Namespace) -> int:
 
 
 def _status(args: argparse.Namespace) -> int:
-    from controller.config import load
-    from controller.driver.enums import RobotMode, SafetyMode
-    from controller.hal import HalError, make_backend
+    from urhil.controller.config import load
+    from urhil.controller.driver.enums import RobotMode, SafetyMode
+    from urhil.controller.hal import HalError, make_backend
 
     cfg = load(args.config)
     bs = [make_backend(cfg.backend, a.name, a.host, index=i, pc_host=cfg.pc_host, reverse_base=cfg.reverse_port,

@@ -33,7 +33,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from models.cell import ArmMount, CellDescription
+from urhil.models.cell import ArmMount, CellDescription
 
 
 class ConfigError(ValueError):
@@ -64,11 +64,11 @@ class ObstacleConfig:
 
     def monitor(self, cell: CellDescription, limits=None, tcps=(None, None)):  # noqa: ANN001, ANN201
         """The ObstacleMonitor this section describes."""
-        from controller.motion import JointLimits
-        from controller.perception.geometry import HeldObject
-        from controller.perception.monitor import MonitorConfig, ObstacleMonitor
-        from controller.perception.occupancy import Region
-        from controller.perception.replan import ReplanConfig
+        from urhil.controller.motion import JointLimits
+        from urhil.controller.perception.geometry import HeldObject
+        from urhil.controller.perception.monitor import MonitorConfig, ObstacleMonitor
+        from urhil.controller.perception.occupancy import Region
+        from urhil.controller.perception.replan import ReplanConfig
 
         held = HeldObject(self.held_radius) if self.held_radius > 0 else None
         cfg = MonitorConfig(replan=ReplanConfig(safety=self.safety), use_global=self.use_global, held=held,
@@ -198,16 +198,16 @@ def load(path: str) -> ControllerConfig:
 
 def build_controller(cfg: ControllerConfig, confirm=None, **kw):  # noqa: ANN001, ANN003, ANN201
     """The DualArmController the cell file describes (not connected)."""
-    from controller.dual import DualArmController
-    from controller.hal import make_backend
-    from controller.kinematics import CellKinematics
+    from urhil.controller.dual import DualArmController
+    from urhil.controller.hal import make_backend
+    from urhil.controller.kinematics import CellKinematics
 
     lockstep = cfg.clock == "lockstep"
     bs = [make_backend(cfg.backend, a.name, a.host, index=i, pc_host=cfg.pc_host, reverse_base=cfg.reverse_port,
                        lockstep=lockstep) for i, a in enumerate(cfg.arms)]
     ob = cfg.obstacles
     if ob is not None and "obstacles" not in kw:
-        from controller.perception.feed import CloudFeed
+        from urhil.controller.perception.feed import CloudFeed
 
         mon = ob.monitor(cfg.cell, kw.get("limits"), kw.get("tcps", (None, None)))
         kw.update(obstacles=mon, clouds=CloudFeed(mon, ob.host, ob.port, lockstep=lockstep, latency=ob.latency),

@@ -46,11 +46,10 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-
-from controller.hal.base import ArmBackend, HalError
-from controller.kinematics import CellKinematics, Tcp, inv_transform, pose_error
-from controller.lockstep import Pacer
-from controller.motion import (
+from urhil.controller.hal.base import ArmBackend, HalError
+from urhil.controller.kinematics import CellKinematics, Tcp, inv_transform, pose_error
+from urhil.controller.lockstep import Pacer
+from urhil.controller.motion import (
     CartesianPathError,
     CommandGuard,
     JointLimits,
@@ -63,11 +62,11 @@ from controller.motion import (
     require_fraction,
     tcp_speed_cap,
 )
-from controller.motion.cartesian import DEFAULT_TCP_SPEED
-from controller.motion.splice import SplicedTrajectory
-from controller.motion.trajectory import Trajectory
-from controller.state import StateSync
-from controller.supervisor import Confirm, Fault, Supervisor, classify
+from urhil.controller.motion.cartesian import DEFAULT_TCP_SPEED
+from urhil.controller.motion.splice import SplicedTrajectory
+from urhil.controller.motion.trajectory import Trajectory
+from urhil.controller.state import StateSync
+from urhil.controller.supervisor import Confirm, Fault, Supervisor, classify
 
 Array = NDArray[np.float64]
 log = logging.getLogger(__name__)
@@ -270,7 +269,7 @@ class DualArmController:
         if self.execution == "forward":
             if self.obstacles is not None:
                 raise HalError(OBSTACLES_FORWARD)
-            from controller.forward import run_forward
+            from urhil.controller.forward import run_forward
 
             return run_forward(self, traj)  # type: ignore[arg-type]
         try:
@@ -649,7 +648,7 @@ class DualArmController:
         """Per-run obstacle handling: carries only (a joint move has no relative pose to detour with)."""
         if self.obstacles is None or rel is None:
             return None
-        from controller.perception.hooks import LoopHooks
+        from urhil.controller.perception.hooks import LoopHooks
 
         return LoopHooks(self.obstacles, self.clouds, self.limits, rel=rel, synchronous=self.lockstep)
 

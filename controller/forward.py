@@ -36,15 +36,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
-
-from controller.driver import ArmDriver, DriverError, ReverseError, RtdeError, Sample, TrajectoryResult
-from controller.driver.arm import PHASE_ARMED, PHASE_DONE, PHASE_RUNNING
-from controller.hal.base import HalError
-from controller.motion import JointLimits, JointTrajectory, LimitViolation, check_trajectory
-from controller.supervisor import Fault
+from urhil.controller.driver import ArmDriver, DriverError, ReverseError, RtdeError, Sample, TrajectoryResult
+from urhil.controller.driver.arm import PHASE_ARMED, PHASE_DONE, PHASE_RUNNING
+from urhil.controller.hal.base import HalError
+from urhil.controller.motion import JointLimits, JointTrajectory, LimitViolation, check_trajectory
+from urhil.controller.supervisor import Fault
 
 if TYPE_CHECKING:
-    from controller.dual import DualArmController, RunResult
+    from urhil.controller.dual import DualArmController, RunResult
 
 Array = NDArray[np.float64]
 
@@ -233,7 +232,7 @@ def run_forward(ctrl: DualArmController, traj: JointTrajectory) -> RunResult:
 
 class _ForwardRun:
     def __init__(self, ctrl: DualArmController, traj: JointTrajectory, drivers: list[ArmDriver]) -> None:
-        from controller.dual import RunResult
+        from urhil.controller.dual import RunResult
 
         self.ctrl, self.traj, self.drivers = ctrl, traj, drivers
         assert ctrl.supervisor is not None
@@ -262,7 +261,7 @@ class _ForwardRun:
         except LimitViolation as e:
             return self._stop(self._fault(0, "command", str(e)))
         if ctrl.record:
-            from controller.dual import Command
+            from urhil.controller.dual import Command
 
             for i in range(2):
                 sl = slice(6 * i, 6 * i + 6)

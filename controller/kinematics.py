@@ -28,11 +28,10 @@ from typing import Literal, NamedTuple
 import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
-
-from models import kinematics as mk
-from models.cell import CellDescription, dual_cell
-from models.params import RobotParams, get_params
-from models.urdf import cell_urdf
+from urhil.models import kinematics as mk
+from urhil.models.cell import CellDescription, dual_cell
+from urhil.models.params import RobotParams, get_params
+from urhil.models.urdf import cell_urdf
 
 Array = NDArray[np.float64]
 Frame = Literal["world", "base"]

@@ -31,7 +31,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 
-from controller.hal.base import HalError
+from urhil.controller.hal.base import HalError
 
 WALL_LIMIT = 20.0  # s of wall time one cycle may take before the cell is called dead
 

@@ -34,8 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-
-from controller.hal.base import ArmState
+from urhil.controller.hal.base import ArmState
 
 Array = NDArray[np.float64]
 

@@ -30,8 +30,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-
-from controller.hal.base import (
+from urhil.controller.hal.base import (
     EMERGENCY_STOP_BITS,
     PROTECTIVE_STOP_BIT,
     ROBOT_RUNNING,
@@ -39,8 +38,8 @@ from controller.hal.base import (
     ArmBackend,
     HalError,
 )
-from controller.lockstep import Pacer
-from controller.state import StateSync
+from urhil.controller.lockstep import Pacer
+from urhil.controller.state import StateSync
 
 log = logging.getLogger(__name__)
 

@@ -33,22 +33,21 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-
-from emulator.arm.arm import EmulatedArm
-from emulator.arm.script_host import install_interpreter
-from emulator.clock import LockstepClock, RealTimeClock, VirtualClock
-from emulator.config import CellConfig
-from emulator.faults import FaultManager
-from emulator.physics import objects as objmod
-from emulator.physics.world import CellPhysics
-from emulator.sensors.depth import DepthSensor
-from emulator.transport.tcp import Reactor
-from models.cell import ArmMount, CellDescription
-from models.mjcf import SceneObject
-from models.params import get_params
+from urhil.emulator.arm.arm import EmulatedArm
+from urhil.emulator.arm.script_host import install_interpreter
+from urhil.emulator.clock import LockstepClock, RealTimeClock, VirtualClock
+from urhil.emulator.config import CellConfig
+from urhil.emulator.faults import FaultManager
+from urhil.emulator.physics import objects as objmod
+from urhil.emulator.physics.world import CellPhysics
+from urhil.emulator.sensors.depth import DepthSensor
+from urhil.emulator.transport.tcp import Reactor
+from urhil.models.cell import ArmMount, CellDescription
+from urhil.models.mjcf import SceneObject
+from urhil.models.params import get_params
 
 if TYPE_CHECKING:
-    from emulator.capture.cell_capture import CellCapture
+    from urhil.emulator.capture.cell_capture import CellCapture
 
 log = logging.getLogger(__name__)
 
@@ -110,14 +109,14 @@ class Cell:
         return (self.boot_ticks[name] + arm_tick) * self.arms[name].config.step_ns / 1e9
 
     def start_servers(self) -> None:
-        from emulator.services import build_services
+        from urhil.emulator.services import build_services
 
         for s in self.config.arms:
             arm = self.arms[s.arm.name]
             self.services[arm.name] = build_services(arm)
             for channel, service in self.services[arm.name].items():
                 self.reactor.listen(s.endpoint.host, s.endpoint.port(channel), service, arm.name, channel)
-        from emulator.services.pointcloud import CELL, PointCloudService
+        from urhil.emulator.services.pointcloud import CELL, PointCloudService
 
         for name, sensor in self.sensors.items():
             svc = self.sensor_services[name] = PointCloudService(sensor)
@@ -371,11 +370,11 @@ class Cell:
     def restart_arm(self, name: str, uptime_s: float = BOOT_UPTIME_S) -> None:
         """A controller restart: the arm is as freshly booted, its controller time restarts at
         ``uptime_s``. Its connections and listeners are the fault layer's business."""
-        from emulator.arm import motion
-        from emulator.arm.enums import RobotMode as _RobotMode
-        from emulator.arm.modes import ModeMachine
-        from emulator.arm.program import ProgramSlot
-        from emulator.arm.status import ZERO6, IOState, Registers
+        from urhil.emulator.arm import motion
+        from urhil.emulator.arm.enums import RobotMode as _RobotMode
+        from urhil.emulator.arm.modes import ModeMachine
+        from urhil.emulator.arm.program import ProgramSlot
+        from urhil.emulator.arm.status import ZERO6, IOState, Registers
 
         arm = self.arms[name]
         arm.slot.stop()
@@ -415,7 +414,7 @@ class Cell:
         """Traffic capture of this cell (off until ``capture.start()``)."""
         c = self.__dict__.get("_capture")
         if c is None:
-            from emulator.capture.cell_capture import CellCapture
+            from urhil.emulator.capture.cell_capture import CellCapture
 
             c = self.__dict__["_capture"] = CellCapture(self)
         return c

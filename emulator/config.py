@@ -29,11 +29,11 @@ import dataclasses
 import ipaddress
 from dataclasses import dataclass, field
 
-from emulator.arm.arm import HOME_Q, ArmConfig
-from emulator.physics.objects import object_from_dict
-from emulator.sensors.depth import DEFAULT_PORT, DepthSensorSpec
-from emulator.version import CB3_DEFAULT, E_SERIES_DEFAULT, SoftwareVersion
-from models.mjcf import PLATE_BODY, SCENE_BODY, TABLE_BODY
+from urhil.emulator.arm.arm import HOME_Q, ArmConfig
+from urhil.emulator.physics.objects import object_from_dict
+from urhil.emulator.sensors.depth import DEFAULT_PORT, DepthSensorSpec
+from urhil.emulator.version import CB3_DEFAULT, E_SERIES_DEFAULT, SoftwareVersion
+from urhil.models.mjcf import PLATE_BODY, SCENE_BODY, TABLE_BODY
 
 STANDARD_PORTS = {
     "dashboard": 29999,

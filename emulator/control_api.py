@@ -33,8 +33,8 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
 from urllib.parse import parse_qs, urlparse
 
-from emulator.arm.modes import Event
-from emulator.clock import VirtualClock
+from urhil.emulator.arm.modes import Event
+from urhil.emulator.clock import VirtualClock
 
 TIMEOUT_S = 10.0
 
@@ -181,7 +181,7 @@ class ControlServer:
         raise ApiError(404, f"no such endpoint: {method} {url.path}")
 
     def _objects(self, method: str, parts: list[str], body: dict) -> Any:
-        from emulator.physics.objects import object_from_dict
+        from urhil.emulator.physics.objects import object_from_dict
 
         try:
             if method == "GET" and not parts:

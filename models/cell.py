@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from models.params import get_params
+from urhil.models.params import get_params
 
 Vec3 = tuple[float, float, float]
 

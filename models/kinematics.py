@@ -22,8 +22,7 @@ from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
-
-from models.params import RobotParams
+from urhil.models.params import RobotParams
 
 Array = NDArray[np.float64]
 

@@ -30,10 +30,9 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-
-from models.cell import CellDescription
-from models.kinematics import rpy_to_matrix
-from models.params import (
+from urhil.models.cell import CellDescription
+from urhil.models.kinematics import rpy_to_matrix
+from urhil.models.params import (
     BASE_FRAME_ORIGIN,
     BASE_LINK_INERTIA_ORIGIN,
     FLANGE_ORIGIN,

@@ -7,8 +7,8 @@ ones (elbow +-pi); the controller's +-2pi live in RobotParams.q_min/q_max.
 
 from __future__ import annotations
 
-from models.cell import CellDescription
-from models.params import (
+from urhil.models.cell import CellDescription
+from urhil.models.params import (
     BASE_FRAME_ORIGIN,
     BASE_LINK_INERTIA_ORIGIN,
     FLANGE_ORIGIN,

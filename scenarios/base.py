@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from scenarios.runner import RunRecord
+    from urhil.scenarios.runner import RunRecord
 
 
 @dataclass
@@ -64,7 +64,7 @@ def register(s: Scenario) -> Scenario:
 
 
 def get(name: str) -> Scenario:
-    import scenarios.library  # noqa: F401 - fills the registry
+    import urhil.scenarios.library  # noqa: F401 - fills the registry
 
     try:
         return REGISTRY[name]
@@ -73,6 +73,6 @@ def get(name: str) -> Scenario:
 
 
 def all_scenarios() -> list[Scenario]:
-    import scenarios.library  # noqa: F401
+    import urhil.scenarios.library  # noqa: F401
 
     return list(REGISTRY.values())

@@ -8,7 +8,7 @@ import sys
 
 
 def _list(args: argparse.Namespace) -> int:  # noqa: ARG001
-    from scenarios.base import all_scenarios
+    from urhil.scenarios.base import all_scenarios
 
     scs = all_scenarios()
     w = max(len(s.name) for s in scs)
@@ -18,8 +18,8 @@ def _list(args: argparse.Namespace) -> int:  # noqa: ARG001
 
 
 def _run(args: argparse.Namespace) -> int:
-    from scenarios.base import get
-    from scenarios.runner import format_report, run
+    from urhil.scenarios.base import get
+    from urhil.scenarios.runner import format_report, run
 
     try:
         sc = get(args.name)

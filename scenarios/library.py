@@ -9,9 +9,9 @@ continuous, the healthy arm's RTDE stream without a gap, no collision.
 
 from __future__ import annotations
 
-from scenarios import oracles as o
-from scenarios import scene_oracles as so
-from scenarios.base import Scenario, register
+from urhil.scenarios import oracles as o
+from urhil.scenarios import scene_oracles as so
+from urhil.scenarios.base import Scenario, register
 
 CMD_SOCKET = "socket:urhil_cmd"  # the robot program's command socket (controller/driver/urhil_control.script)
 STOP_MS = 600.0  # both arms at rest this soon after the news (noisy shared machine: loose)

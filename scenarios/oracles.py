@@ -11,11 +11,10 @@ import math
 from collections.abc import Iterable
 
 import numpy as np
-
-from controller.motion import check
-from controller.supervisor import Fault
-from scenarios.base import Oracle, Verdict
-from scenarios.tasks import REST_SPEED, relative_errors
+from urhil.controller.motion import check
+from urhil.controller.supervisor import Fault
+from urhil.scenarios.base import Oracle, Verdict
+from urhil.scenarios.tasks import REST_SPEED, relative_errors
 
 COLLISION_CODE = 153
 HOLD_AFTER = 0.3  # s an arm must stay at rest after it stopped

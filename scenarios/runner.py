@@ -22,14 +22,14 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from urhil.controller.dual import CarryResult, DualArmController, RunResult
+from urhil.controller.hal import HalError, make_backend
+from urhil.controller.kinematics import CellKinematics
+from urhil.controller.supervisor import Fault, RecoveryError
+from urhil.models.cell import dual_cell
+from urhil.scenarios.base import Scenario, get
+from urhil.scenarios.tasks import CarryTask, collision_goal, standard_carry
 
-from controller.dual import CarryResult, DualArmController, RunResult
-from controller.hal import HalError, make_backend
-from controller.kinematics import CellKinematics
-from controller.supervisor import Fault, RecoveryError
-from models.cell import dual_cell
-from scenarios.base import Scenario, get
-from scenarios.tasks import CarryTask, collision_goal, standard_carry
 from urhil.pytest_plugin.process import EmulatorProcess, SubnetLease, start
 
 log = logging.getLogger(__name__)
@@ -105,8 +105,8 @@ def _obstacle_parts(sc: Scenario, lease: SubnetLease, clock: str) -> dict[str, A
     runs freely until the controller connects, and building the monitor's models takes wall time)."""
     if sc.obstacles is None:
         return {}
-    from controller.config import obstacles_from_dict
-    from controller.perception.feed import CloudFeed
+    from urhil.controller.config import obstacles_from_dict
+    from urhil.controller.perception.feed import CloudFeed
 
     spec = dict(sc.obstacles)
     spec.setdefault("cloud", f"{lease.host(2)}:30010")  # the cell's first sensor: the first arm's address

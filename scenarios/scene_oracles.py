@@ -18,10 +18,9 @@ from collections.abc import Callable
 
 import coal
 import numpy as np
-
-from controller.perception.geometry import ArmGeometry, HeldObject
-from scenarios.base import Oracle, Verdict
-from scenarios.tasks import paired_trace
+from urhil.controller.perception.geometry import ArmGeometry, HeldObject
+from urhil.scenarios.base import Oracle, Verdict
+from urhil.scenarios.tasks import paired_trace
 
 Vec = np.ndarray
 

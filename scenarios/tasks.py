@@ -12,9 +12,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-
-from controller.kinematics import CellKinematics, inv_transform, matrix_to_rotvec
-from models.kinematics import rpy_to_matrix
+from urhil.controller.kinematics import CellKinematics, inv_transform, matrix_to_rotvec
+from urhil.models.kinematics import rpy_to_matrix
 
 REST_SPEED = 2e-3  # rad/s, every joint: at rest
 

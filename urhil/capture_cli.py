@@ -32,7 +32,7 @@ def _port_map(items: list[str]) -> dict[int, str]:
 
 
 def _decode(args: argparse.Namespace) -> int:
-    from emulator.capture.decode import decode_file, message_json
+    from urhil.emulator.capture.decode import decode_file, message_json
 
     try:
         ports = _port_map(args.port or [])

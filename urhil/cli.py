@@ -13,9 +13,9 @@ from urhil import capture_cli
 
 
 def _emulate(args: argparse.Namespace) -> int:
-    from emulator import config as cfgmod
-    from emulator.cell import Cell
-    from emulator.control_api import ControlServer
+    from urhil.emulator import config as cfgmod
+    from urhil.emulator.cell import Cell
+    from urhil.emulator.control_api import ControlServer
 
     t_start = time.perf_counter()
     stop = threading.Event()
@@ -28,7 +28,7 @@ def _emulate(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, _on_signal)
     if args.record or args.viz:
         try:
-            from emulator.viz import CellRecorder
+            from urhil.emulator.viz import CellRecorder
         except ImportError as e:
             print(f"urhil emulate: {e}", file=sys.stderr)
             return 2
@@ -115,7 +115,7 @@ def _emulate(args: argparse.Namespace) -> int:
 
 
 def _depth_flags(args: argparse.Namespace) -> dict:
-    from emulator.config import ConfigError
+    from urhil.emulator.config import ConfigError
 
     d: dict = {"shutter": args.depth_shutter, "rate": args.depth_rate, "noise": args.depth_noise,
                "seed": args.depth_seed}
@@ -171,12 +171,12 @@ def main(argv: list[str] | None = None) -> int:
     depth.add_argument("--depth-hide-arms", action="store_true", help="rays do not see the arms")
     em.set_defaults(func=_emulate)
 
-    from controller.cli import register as register_controller_commands  # urhil control, status, demo
+    from urhil.controller.cli import register as register_controller_commands  # urhil control, status, demo
     register_controller_commands(sub)
-    from emulator.faults.cli import register as register_fault_commands  # urhil fault, urhil proxy
+    from urhil.emulator.faults.cli import register as register_fault_commands  # urhil fault, urhil proxy
     register_fault_commands(sub)
     capture_cli.register(sub)  # urhil capture decode / dump
-    from scenarios.cli import register as register_scenario_commands  # urhil scenario list / run
+    from urhil.scenarios.cli import register as register_scenario_commands  # urhil scenario list / run
     register_scenario_commands(sub)
     from urhil.console import register as register_console  # urhil console
     register_console(sub)

@@ -20,7 +20,7 @@ import sys
 import time
 from typing import Any
 
-from emulator.control_client import ControlClient, ControlError
+from urhil.emulator.control_client import ControlClient, ControlError
 
 
 def _value(text: str) -> Any:

@@ -22,11 +22,11 @@ import time
 
 import numpy as np
 
-from controller.dual import DualArmController
-from controller.hal import make_backend
-from controller.kinematics import CellKinematics, inv_transform, matrix_to_rotvec
-from emulator.control_client import ControlClient
-from models.cell import dual_cell
+from urhil.controller.dual import DualArmController
+from urhil.controller.hal import make_backend
+from urhil.controller.kinematics import CellKinematics, inv_transform, matrix_to_rotvec
+from urhil.emulator.control_client import ControlClient
+from urhil.models.cell import dual_cell
 
 
 def _subnet() -> tuple[int, socket.socket]:
@@ -75,7 +75,7 @@ def _rel_errors(ctl: ControlClient, kin: CellKinematics, rel: np.ndarray, spans)
 
 
 def main(model: str = "ur10e") -> int:
-    from controller.cli import carry_task
+    from urhil.controller.cli import carry_task
 
     n, lock = _subnet()
     base = 20000 + 16 * (n % 600)
@@ -132,7 +132,7 @@ def main(model: str = "ur10e") -> int:
         print(f"  state pair skew: median {np.median(skew):.1f} us, p99 {np.percentile(skew, 99):.1f} us")
         bad = 0
         for cmd in c.commands:
-            from controller.motion import check
+            from urhil.controller.motion import check
             bad += bool(check(c.limits.slice(slice(6 * cmd.arm, 6 * cmd.arm + 6)), cmd.q, cmd.qd))
         print(f"  commands sent {len(c.commands)}, beyond limits {bad}")
         ok = res.completed and bool(res.faults) and bad == 0

@@ -13,14 +13,14 @@ and thread layer on top:
 The controller never imports the emulator: the two meet over TCP only, as on a real cell.
 """
 
-from controller.driver.arm import DEFAULT_OUTPUTS, ArmDriver, DriverError, start_synchronised
-from controller.driver.dashboard import DashboardClient, DashboardError
-from controller.driver.enums import ProgramState, RobotMode, RuntimeState, SafetyMode
-from controller.driver.primary import PrimaryClient, PrimaryError, ProgramError
-from controller.driver.reverse import ReverseError, ReversePorts, ReverseServer
-from controller.driver.reverse_codec import Mode, ScriptCommand, TrajectoryResult
-from controller.driver.robot_program import ProgramConfig, render
-from controller.driver.rtde import RtdeConnection, RtdeError, RtdeInUse, RtdeNotFound, Sample
+from urhil.controller.driver.arm import DEFAULT_OUTPUTS, ArmDriver, DriverError, start_synchronised
+from urhil.controller.driver.dashboard import DashboardClient, DashboardError
+from urhil.controller.driver.enums import ProgramState, RobotMode, RuntimeState, SafetyMode
+from urhil.controller.driver.primary import PrimaryClient, PrimaryError, ProgramError
+from urhil.controller.driver.reverse import ReverseError, ReversePorts, ReverseServer
+from urhil.controller.driver.reverse_codec import Mode, ScriptCommand, TrajectoryResult
+from urhil.controller.driver.robot_program import ProgramConfig, render
+from urhil.controller.driver.rtde import RtdeConnection, RtdeError, RtdeInUse, RtdeNotFound, Sample
 
 __all__ = [
     "ArmDriver", "DriverError", "start_synchronised", "DEFAULT_OUTPUTS",

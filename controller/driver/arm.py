@@ -25,13 +25,13 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 
-from controller.driver.dashboard import DASHBOARD_PORT, DashboardClient
-from controller.driver.enums import RobotMode
-from controller.driver.primary import PRIMARY_PORT, PrimaryClient
-from controller.driver.reverse import Point, ReversePorts, ReverseServer
-from controller.driver.reverse_codec import TrajectoryResult
-from controller.driver.robot_program import ProgramConfig, render
-from controller.driver.rtde import RTDE_PORT, RtdeConnection, Sample
+from urhil.controller.driver.dashboard import DASHBOARD_PORT, DashboardClient
+from urhil.controller.driver.enums import RobotMode
+from urhil.controller.driver.primary import PRIMARY_PORT, PrimaryClient
+from urhil.controller.driver.reverse import Point, ReversePorts, ReverseServer
+from urhil.controller.driver.reverse_codec import TrajectoryResult
+from urhil.controller.driver.robot_program import ProgramConfig, render
+from urhil.controller.driver.rtde import RTDE_PORT, RtdeConnection, Sample
 
 log = logging.getLogger(__name__)
 

@@ -14,8 +14,8 @@ import threading
 import time
 from collections.abc import Iterable
 
-from controller.driver._tcp import close_quietly, open_tcp
-from controller.driver.dashboard_codec import (
+from urhil.controller.driver._tcp import close_quietly, open_tcp
+from urhil.controller.driver.dashboard_codec import (
     DashboardSession,
     Greeting,
     ProtocolError,
@@ -27,7 +27,7 @@ from controller.driver.dashboard_codec import (
     parse_safety_mode,
     parse_safety_status,
 )
-from controller.driver.enums import ProgramState, RobotMode, SafetyMode
+from urhil.controller.driver.enums import ProgramState, RobotMode, SafetyMode
 
 DASHBOARD_PORT = 29999
 

@@ -20,7 +20,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from enum import Enum
 
-from controller.driver.enums import ProgramState, RobotMode, SafetyMode
+from urhil.controller.driver.enums import ProgramState, RobotMode, SafetyMode
 
 MAX_LINE = 4096
 GREETING_PREFIX = "Connected"

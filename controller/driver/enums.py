@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from enum import IntEnum
 
-from models.ur_enums import RobotMode, RuntimeState, SafetyMode  # noqa: F401
+from urhil.models.ur_enums import RobotMode, RuntimeState, SafetyMode  # noqa: F401
 
 
 class ProgramState(IntEnum):

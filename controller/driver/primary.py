@@ -15,8 +15,8 @@ import threading
 from collections import deque
 from collections.abc import Callable
 
-from controller.driver._tcp import close_quietly, open_tcp
-from controller.driver.primary_codec import (
+from urhil.controller.driver._tcp import close_quietly, open_tcp
+from urhil.controller.driver.primary_codec import (
     ErrorCode,
     KeyMessage,
     Message,

@@ -27,8 +27,8 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from controller.driver._tcp import close_quietly
-from controller.driver.reverse_codec import (
+from urhil.controller.driver._tcp import close_quietly
+from urhil.controller.driver.reverse_codec import (
     CHANNELS,
     ArmLink,
     Int32Reader,

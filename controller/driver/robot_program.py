@@ -35,7 +35,7 @@ class ProgramConfig:
 
 
 def template() -> str:
-    return resources.files("controller.driver").joinpath(TEMPLATE_NAME).read_text(encoding="ascii")
+    return resources.files("urhil.controller.driver").joinpath(TEMPLATE_NAME).read_text(encoding="ascii")
 
 
 def _float(x: float) -> str:

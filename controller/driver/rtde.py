@@ -40,8 +40,8 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TypeVar
 
-from controller.driver._tcp import close_quietly, open_tcp
-from controller.driver.rtde_codec import (
+from urhil.controller.driver._tcp import close_quietly, open_tcp
+from urhil.controller.driver.rtde_codec import (
     IN_USE,
     NOT_FOUND,
     ControllerVersion,

@@ -6,7 +6,7 @@
 
 from __future__ import annotations
 
-from controller.hal.base import ArmBackend, ArmState, HalError, LinkStatus
+from urhil.controller.hal.base import ArmBackend, ArmState, HalError, LinkStatus
 
 __all__ = ["ArmBackend", "ArmState", "HalError", "LinkStatus", "make_backend"]
 
@@ -14,13 +14,13 @@ __all__ = ["ArmBackend", "ArmState", "HalError", "LinkStatus", "make_backend"]
 def make_backend(kind: str, name: str, host: str, *, index: int, pc_host: str = "127.0.0.1",
                  reverse_base: int = 50001, lockstep: bool = False) -> ArmBackend:
     if kind == "own":
-        from controller.driver import ReversePorts
-        from controller.hal.own import OwnBackend
+        from urhil.controller.driver import ReversePorts
+        from urhil.controller.hal.own import OwnBackend
 
         return OwnBackend(name, host, reverse_ports=ReversePorts.for_arm(index, reverse_base), pc_host=pc_host,
                           lockstep=lockstep)
     if kind == "ur_rtde":
-        from controller.hal.urrtde import UrRtdeBackend
+        from urhil.controller.hal.urrtde import UrRtdeBackend
 
         return UrRtdeBackend(name, host, lockstep=lockstep)
     raise HalError(f"unknown backend {kind!r} (own | ur_rtde)")

@@ -24,10 +24,17 @@ from collections import deque
 from collections.abc import Callable
 
 import numpy as np
-
-from controller.driver import ArmDriver, DashboardError, ReverseError, ReversePorts, Sample
-from controller.driver.rtde_codec import TextMessage
-from controller.hal.base import LOCKSTEP_FIELD, ArmState, Array, HalError, LinkStatus, StateCallback, rate_of
+from urhil.controller.driver import ArmDriver, DashboardError, ReverseError, ReversePorts, Sample
+from urhil.controller.driver.rtde_codec import TextMessage
+from urhil.controller.hal.base import (
+    LOCKSTEP_FIELD,
+    ArmState,
+    Array,
+    HalError,
+    LinkStatus,
+    StateCallback,
+    rate_of,
+)
 
 TICK_SOURCE = "urhil-lockstep"  # the emulator's lockstep tick (emulator/services/rtde.py)
 OUTPUTS = ("timestamp", "actual_q", "actual_qd", "target_q", "robot_mode", "safety_mode", "runtime_state",

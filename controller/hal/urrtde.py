@@ -41,9 +41,16 @@ from collections import deque
 from typing import Any
 
 import numpy as np
-
-from controller.hal.base import ROBOT_RUNNING, ArmState, Array, HalError, LinkStatus, StateCallback, rate_of
-from controller.hal.urrtde_control import ControlProcess
+from urhil.controller.hal.base import (
+    ROBOT_RUNNING,
+    ArmState,
+    Array,
+    HalError,
+    LinkStatus,
+    StateCallback,
+    rate_of,
+)
+from urhil.controller.hal.urrtde_control import ControlProcess
 
 POLL = 0.0004  # s between timestamp polls (the sleep overshoots to ~0.5 ms)
 SERVO_LOOKAHEAD, SERVO_GAIN = 0.03, 2000  # as the own backend's robot program

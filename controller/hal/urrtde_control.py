@@ -75,7 +75,7 @@ def _serve(conn: Connection, host: str, status: mmap.mmap) -> None:  # pragma: n
 class ControlProcess:
     """A ur_rtde RTDEControlInterface to ``host``, served by a child process (see the module doc).
 
-    The child is ``python -m controller.hal.urrtde_control`` (not multiprocessing: its spawn would
+    The child is ``python -m urhil.controller.hal.urrtde_control`` (not multiprocessing: its spawn would
     re-import the caller's main module), linked by a socket pair, its status in a shared mapping."""
 
     def __init__(self, host: str, timeout: float = 30.0) -> None:
@@ -87,7 +87,7 @@ class ControlProcess:
             os.close(fd)
         ours, theirs = socket.socketpair()
         try:
-            self._proc = subprocess.Popen([sys.executable, "-m", "controller.hal.urrtde_control", host,
+            self._proc = subprocess.Popen([sys.executable, "-m", "urhil.controller.hal.urrtde_control", host,
                                            str(theirs.fileno()), path], pass_fds=(theirs.fileno(),))
         finally:
             theirs.close()

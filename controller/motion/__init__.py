@@ -8,7 +8,7 @@ stopping.py    stop along the path; ruckig stops and online target smoothing
 limits.py      joint limits and the command guard every target passes
 """
 
-from controller.motion.cartesian import (
+from urhil.controller.motion.cartesian import (
     CartesianPath,
     CartesianPathError,
     carry_trajectory,
@@ -18,7 +18,7 @@ from controller.motion.cartesian import (
     straight_line,
     tcp_speed_cap,
 )
-from controller.motion.limits import (
+from urhil.controller.motion.limits import (
     DEFAULT_QDD_MAX,
     CommandGuard,
     JointLimits,
@@ -27,10 +27,10 @@ from controller.motion.limits import (
     check,
     check_trajectory,
 )
-from controller.motion.path import PolyPath
-from controller.motion.stopping import RuckigTrajectory, TargetSmoother, ruckig_stop, stop_along_path
-from controller.motion.timing import PlanningError, from_state, joint_move, parameterize
-from controller.motion.trajectory import JointTrajectory, TimeLaw, Trajectory
+from urhil.controller.motion.path import PolyPath
+from urhil.controller.motion.stopping import RuckigTrajectory, TargetSmoother, ruckig_stop, stop_along_path
+from urhil.controller.motion.timing import PlanningError, from_state, joint_move, parameterize
+from urhil.controller.motion.trajectory import JointTrajectory, TimeLaw, Trajectory
 
 __all__ = [
     "DEFAULT_QDD_MAX",

@@ -22,12 +22,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-
-from controller.kinematics import CellKinematics, Tcp, inv_transform, matrix_to_rotvec, rotvec_to_matrix
-from controller.motion.limits import JointLimits
-from controller.motion.path import PolyPath
-from controller.motion.timing import PlanningError, SdCap, parameterize
-from controller.motion.trajectory import JointTrajectory
+from urhil.controller.kinematics import CellKinematics, Tcp, inv_transform, matrix_to_rotvec, rotvec_to_matrix
+from urhil.controller.motion.limits import JointLimits
+from urhil.controller.motion.path import PolyPath
+from urhil.controller.motion.timing import PlanningError, SdCap, parameterize
+from urhil.controller.motion.trajectory import JointTrajectory
 
 Array = NDArray[np.float64]
 

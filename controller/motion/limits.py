@@ -21,9 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-
-from models.cell import CellDescription
-from models.params import RobotParams, get_params
+from urhil.models.cell import CellDescription
+from urhil.models.params import RobotParams, get_params
 
 Array = NDArray[np.float64]
 

@@ -22,11 +22,10 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 from scipy.interpolate import CubicSpline
-
-from controller.motion.limits import PLAN_SCALE, JointLimits
-from controller.motion.path import PolyPath
-from controller.motion.timing import PlanningError, SdCap, grid, parameterize
-from controller.motion.trajectory import JointTrajectory, State, Trajectory
+from urhil.controller.motion.limits import PLAN_SCALE, JointLimits
+from urhil.controller.motion.path import PolyPath
+from urhil.controller.motion.timing import PlanningError, SdCap, grid, parameterize
+from urhil.controller.motion.trajectory import JointTrajectory, State, Trajectory
 
 Array = NDArray[np.float64]
 

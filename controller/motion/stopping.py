@@ -19,9 +19,8 @@ from collections.abc import Sequence
 import numpy as np
 import ruckig
 from numpy.typing import NDArray
-
-from controller.motion.limits import PLAN_SCALE, JointLimits
-from controller.motion.trajectory import JointTrajectory, State, TimeLaw
+from urhil.controller.motion.limits import PLAN_SCALE, JointLimits
+from urhil.controller.motion.trajectory import JointTrajectory, State, TimeLaw
 
 Array = NDArray[np.float64]
 

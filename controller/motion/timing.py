@@ -25,10 +25,9 @@ import numpy as np
 import toppra.algorithm as ta
 import toppra.constraint as tc
 from numpy.typing import NDArray
-
-from controller.motion.limits import PLAN_SCALE, JointLimits
-from controller.motion.path import PolyPath
-from controller.motion.trajectory import JointTrajectory, TimeLaw
+from urhil.controller.motion.limits import PLAN_SCALE, JointLimits
+from urhil.controller.motion.path import PolyPath
+from urhil.controller.motion.trajectory import JointTrajectory, TimeLaw
 
 Array = NDArray[np.float64]
 SdCap = Callable[[PolyPath, Array], Array]  # (path, grid s) -> max path velocity per grid point

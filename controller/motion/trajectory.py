@@ -19,8 +19,7 @@ from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
-
-from controller.motion.path import PolyPath
+from urhil.controller.motion.path import PolyPath
 
 Array = NDArray[np.float64]
 State = tuple[Array, Array, Array]  # q, qd, qdd

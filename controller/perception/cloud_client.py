@@ -21,7 +21,7 @@ import socket
 import threading
 from collections.abc import Callable
 
-from controller.perception.cloud_codec import Cloud, CloudDecoder, CloudFormatError
+from urhil.controller.perception.cloud_codec import Cloud, CloudDecoder, CloudFormatError
 
 RECV_SIZE = 1 << 20
 

@@ -23,9 +23,8 @@ from dataclasses import dataclass
 import coal
 import numpy as np
 from numpy.typing import NDArray
-
-from controller.perception.geometry import ArmGeometry
-from controller.perception.occupancy import MapSnapshot
+from urhil.controller.perception.geometry import ArmGeometry
+from urhil.controller.perception.occupancy import MapSnapshot
 
 Array = NDArray[np.float64]
 

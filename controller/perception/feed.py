@@ -26,9 +26,9 @@ import threading
 import time
 from collections import deque
 
-from controller.perception.cloud_client import CloudClient
-from controller.perception.cloud_codec import Cloud
-from controller.perception.monitor import ObstacleMonitor
+from urhil.controller.perception.cloud_client import CloudClient
+from urhil.controller.perception.cloud_codec import Cloud
+from urhil.controller.perception.monitor import ObstacleMonitor
 
 LATENCY = 0.02  # s of controller time from a cloud's end to the cycle that takes it (lockstep)
 WAIT_S = 2.0  # s of wall time the lockstep loop waits for a due cloud

@@ -27,10 +27,9 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
-
-from controller.kinematics import CellKinematics
-from models.mjcf import collision_capsules  # the physics' capsule figures (one source of truth)
-from models.params import get_params
+from urhil.controller.kinematics import CellKinematics
+from urhil.models.mjcf import collision_capsules  # the physics' capsule figures (one source of truth)
+from urhil.models.params import get_params
 
 Array = NDArray[np.float64]
 

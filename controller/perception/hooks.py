@@ -23,14 +23,13 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
-
-from controller.motion.limits import JointLimits
-from controller.motion.splice import SplicedTrajectory
-from controller.motion.stopping import stop_along_path
-from controller.motion.trajectory import JointTrajectory, Trajectory
-from controller.perception.feed import CloudFeed
-from controller.perception.monitor import ObstacleMonitor
-from controller.perception.replan import Plan
+from urhil.controller.motion.limits import JointLimits
+from urhil.controller.motion.splice import SplicedTrajectory
+from urhil.controller.motion.stopping import stop_along_path
+from urhil.controller.motion.trajectory import JointTrajectory, Trajectory
+from urhil.controller.perception.feed import CloudFeed
+from urhil.controller.perception.monitor import ObstacleMonitor
+from urhil.controller.perception.replan import Plan
 
 Array = NDArray[np.float64]
 

@@ -65,13 +65,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-
-from controller.kinematics import CellKinematics, Tcp
-from controller.motion.limits import JointLimits
-from controller.motion.trajectory import Trajectory
-from controller.perception.distance import Clearance, DistanceQuery
-from controller.perception.geometry import ArmGeometry, HeldObject
-from controller.perception.occupancy import (
+from urhil.controller.kinematics import CellKinematics, Tcp
+from urhil.controller.motion.limits import JointLimits
+from urhil.controller.motion.trajectory import Trajectory
+from urhil.controller.perception.distance import Clearance, DistanceQuery
+from urhil.controller.perception.geometry import ArmGeometry, HeldObject
+from urhil.controller.perception.occupancy import (
     FLOOR,
     RESOLUTION,
     SELF_MARGIN,
@@ -80,8 +79,8 @@ from controller.perception.occupancy import (
     Region,
     SelfFilter,
 )
-from controller.perception.replan import Plan, ReplanConfig, Replanner
-from models.cell import CellDescription
+from urhil.controller.perception.replan import Plan, ReplanConfig, Replanner
+from urhil.models.cell import CellDescription
 
 Array = NDArray[np.float64]
 

@@ -35,8 +35,7 @@ from functools import cached_property
 import coal
 import numpy as np
 from numpy.typing import NDArray
-
-from controller.perception.geometry import ArmGeometry, point_segment_distance2
+from urhil.controller.perception.geometry import ArmGeometry, point_segment_distance2
 
 Array = NDArray[np.float64]
 

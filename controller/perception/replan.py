@@ -36,20 +36,19 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-
-from controller.kinematics import CellKinematics, Tcp, matrix_to_rotvec, rotvec_to_matrix
-from controller.motion.cartesian import (
+from urhil.controller.kinematics import CellKinematics, Tcp, matrix_to_rotvec, rotvec_to_matrix
+from urhil.controller.motion.cartesian import (
     DEFAULT_EEF_STEP,
     DEFAULT_TCP_SPEED,
     dual_cartesian_path,
     tcp_speed_cap,
 )
-from controller.motion.limits import JointLimits
-from controller.motion.splice import SplicedTrajectory, retime_from
-from controller.motion.timing import PlanningError
-from controller.motion.trajectory import JointTrajectory, Trajectory
-from controller.perception.distance import DistanceQuery
-from controller.perception.occupancy import MapSnapshot
+from urhil.controller.motion.limits import JointLimits
+from urhil.controller.motion.splice import SplicedTrajectory, retime_from
+from urhil.controller.motion.timing import PlanningError
+from urhil.controller.motion.trajectory import JointTrajectory, Trajectory
+from urhil.controller.perception.distance import DistanceQuery
+from urhil.controller.perception.occupancy import MapSnapshot
 
 Array = NDArray[np.float64]
 

@@ -14,9 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-
-from models.cell import CellDescription
-from models.mjcf import PLATE_MARGIN, PLATE_THICKNESS, TABLE_THICKNESS, TABLE_X_MARGIN, TABLE_Y
+from urhil.models.cell import CellDescription
+from urhil.models.mjcf import PLATE_MARGIN, PLATE_THICKNESS, TABLE_THICKNESS, TABLE_X_MARGIN, TABLE_Y
 
 Array = NDArray[np.float64]
 

@@ -19,21 +19,20 @@ import os
 from dataclasses import dataclass, field
 
 import numpy as np
-
-from emulator.arm import motion
-from emulator.arm.enums import JointMode, RobotMode, RuntimeState, SafetyMode
-from emulator.arm.messages import (
+from urhil.emulator.arm import motion
+from urhil.emulator.arm.enums import JointMode, RobotMode, RuntimeState, SafetyMode
+from urhil.emulator.arm.messages import (
     ErrorCodeMessage,
     RobotMessage,
     SafetyModeMessage,
     Stamped,
     TextMessage,
 )
-from emulator.arm.modes import ErrorCode, Event, ModeMachine, Notice, Refused, SafetyChanged
-from emulator.arm.program import Program, ProgramSlot
-from emulator.arm.status import ArmStatus
-from emulator.version import SoftwareVersion
-from models.kinematics import matrix_to_pose
+from urhil.emulator.arm.modes import ErrorCode, Event, ModeMachine, Notice, Refused, SafetyChanged
+from urhil.emulator.arm.program import Program, ProgramSlot
+from urhil.emulator.arm.status import ArmStatus
+from urhil.emulator.version import SoftwareVersion
+from urhil.models.kinematics import matrix_to_pose
 
 log = logging.getLogger(__name__)
 

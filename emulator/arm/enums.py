@@ -1,6 +1,6 @@
 """The controller enumerations (one definition for both sides of the wire: ``models.ur_enums``)."""
 
-from models.ur_enums import (  # noqa: F401
+from urhil.models.ur_enums import (  # noqa: F401
     ControlMode,
     JointMode,
     MessageSource,

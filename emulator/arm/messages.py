@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from emulator.arm.enums import ReportLevel, SafetyMode
+from urhil.emulator.arm.enums import ReportLevel, SafetyMode
 
 
 @dataclass(frozen=True)

@@ -35,7 +35,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import Enum, auto
 
-from emulator.arm.enums import ReportLevel, RobotMode, SafetyMode
+from urhil.emulator.arm.enums import ReportLevel, RobotMode, SafetyMode
 
 UNLOCK_LOCKOUT_S = 5.0  # a protective stop cannot be unlocked during its first 5 s
 

@@ -275,13 +275,13 @@ class SpeedJ(Generator):
 
 
 def _rot_exp(w: Array) -> Array:
-    from models.kinematics import rotvec_to_matrix
+    from urhil.models.kinematics import rotvec_to_matrix
 
     return rotvec_to_matrix(w)
 
 
 def _rot_log(r: Array) -> Array:
-    from models.kinematics import matrix_to_rotvec
+    from urhil.models.kinematics import matrix_to_rotvec
 
     return matrix_to_rotvec(r)
 
@@ -292,7 +292,7 @@ class _Cartesian(Generator):
     joint jump, stops the generator (``failed``) where it is."""
 
     def __init__(self, params, q: Array, tcp: Array) -> None:  # noqa: ANN001 - RobotParams
-        from models.kinematics import fk
+        from urhil.models.kinematics import fk
 
         self.params = params
         self.q = np.array(q, dtype=float)
@@ -304,7 +304,7 @@ class _Cartesian(Generator):
         self.failed = False
 
     def _solve(self, T: Array) -> Array | None:
-        from models.kinematics import ik_nearest
+        from urhil.models.kinematics import ik_nearest
 
         q = ik_nearest(self.params, T @ self.tcp_inv, self.q)
         if q is None or float(np.max(np.abs(q - self.q))) > 0.5:  # a branch flip is no path

@@ -21,8 +21,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Protocol
 
-from emulator.arm.enums import RuntimeState
-from emulator.arm.messages import KeyMessage, RobotMessage, TextMessage
+from urhil.emulator.arm.enums import RuntimeState
+from urhil.emulator.arm.messages import KeyMessage, RobotMessage, TextMessage
 
 S = RuntimeState
 

@@ -13,7 +13,7 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-from emulator.arm.status import ArmStatus
+from urhil.emulator.arm.status import ArmStatus
 
 _CURRENT_RANGE = (0.004, 0.020)  # A
 _VOLTAGE_RANGE = (0.0, 10.0)  # V

@@ -26,10 +26,9 @@ from collections.abc import Generator
 from typing import Any
 
 import numpy as np
-
-from emulator.arm import motion
-from emulator.arm.messages import PopupMessage, RobotMessage, RuntimeExceptionMessage, TextMessage
-from emulator.urscript.builtins import (
+from urhil.emulator.arm import motion
+from urhil.emulator.arm.messages import PopupMessage, RobotMessage, RuntimeExceptionMessage, TextMessage
+from urhil.emulator.urscript.builtins import (
     BuiltinError,
     _int,
     fnum,
@@ -39,11 +38,11 @@ from emulator.urscript.builtins import (
     pure_builtins,
     vec,
 )
-from emulator.urscript.compiler import Builtin, CompiledProgram, builtin, collect_builtins
-from emulator.urscript.interpreter import Interpreter, ScriptThread
-from emulator.urscript.sockets import DEFAULT_ALLOW, ScriptSockets
-from emulator.urscript.values import Matrix, Pose, Value, to_str, type_name
-from models.kinematics import fk, fk_all, ik_nearest, matrix_to_pose, pose_to_matrix
+from urhil.emulator.urscript.compiler import Builtin, CompiledProgram, builtin, collect_builtins
+from urhil.emulator.urscript.interpreter import Interpreter, ScriptThread
+from urhil.emulator.urscript.sockets import DEFAULT_ALLOW, ScriptSockets
+from urhil.emulator.urscript.values import Matrix, Pose, Value, to_str, type_name
+from urhil.models.kinematics import fk, fk_all, ik_nearest, matrix_to_pose, pose_to_matrix
 
 log = logging.getLogger(__name__)
 

@@ -13,8 +13,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from emulator.arm.enums import ControlMode, JointMode, RobotMode, RuntimeState, SafetyMode
-from emulator.version import SoftwareVersion
+from urhil.emulator.arm.enums import ControlMode, JointMode, RobotMode, RuntimeState, SafetyMode
+from urhil.emulator.version import SoftwareVersion
 
 Vec6 = tuple[float, float, float, float, float, float]
 Vec3 = tuple[float, float, float]

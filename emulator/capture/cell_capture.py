@@ -14,12 +14,12 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from emulator.capture.pcap import write_capture
-from emulator.capture.recorder import DEFAULT_LIMIT, DEFAULT_PIN, ArmLog, Tap
+from urhil.emulator.capture.pcap import write_capture
+from urhil.emulator.capture.recorder import DEFAULT_LIMIT, DEFAULT_PIN, ArmLog, Tap
 
 if TYPE_CHECKING:
-    from emulator.cell import Cell
-    from emulator.transport.tcp import Connection
+    from urhil.emulator.cell import Cell
+    from urhil.emulator.transport.tcp import Connection
 
 CALL_TIMEOUT = 10.0
 

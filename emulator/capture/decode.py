@@ -30,10 +30,9 @@ from pathlib import Path
 from typing import Any
 
 from scapy.packet import Packet, Raw
-
-from emulator.capture import dissect as d
-from emulator.capture.streams import Chunk, Connection, collect_streams, read_packets
-from emulator.faults import framing
+from urhil.emulator.capture import dissect as d
+from urhil.emulator.capture.streams import Chunk, Connection, collect_streams, read_packets
+from urhil.emulator.faults import framing
 
 UR_PORT_CHANNELS = {v: k for k, v in d.UR_PORTS.items()}
 SCRIPT_CHANNELS = {"primary", "secondary", "realtime", "primary_ro", "secondary_ro", "realtime_ro"}

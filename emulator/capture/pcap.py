@@ -29,7 +29,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import BinaryIO
 
-from emulator.capture.recorder import DATA, FIN, IN, OPEN, OUT, RST, Record, Stream
+from urhil.emulator.capture.recorder import DATA, FIN, IN, OPEN, OUT, RST, Record, Stream
 
 LINKTYPE_ETHERNET = 1
 PCAP_MAGIC_NS = 0xA1B23C4D

@@ -16,11 +16,11 @@ import socket
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from emulator.capture.pcap import write_capture
-from emulator.capture.recorder import DEFAULT_LIMIT, DEFAULT_PIN, ArmLog, Tap
+from urhil.emulator.capture.pcap import write_capture
+from urhil.emulator.capture.recorder import DEFAULT_LIMIT, DEFAULT_PIN, ArmLog, Tap
 
 if TYPE_CHECKING:
-    from emulator.faults.proxy import FaultProxy
+    from urhil.emulator.faults.proxy import FaultProxy
 
 CALL_TIMEOUT = 10.0
 

@@ -18,7 +18,7 @@ and the control endpoint hands it every ``/faults`` request.
 
 from __future__ import annotations
 
-from emulator.faults.manager import FaultManager, derive_seed
-from emulator.faults.spec import KINDS, catalogue
+from urhil.emulator.faults.manager import FaultManager, derive_seed
+from urhil.emulator.faults.spec import KINDS, catalogue
 
 __all__ = ["FaultManager", "KINDS", "catalogue", "derive_seed"]

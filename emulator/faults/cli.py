@@ -55,13 +55,13 @@ def spec_from_args(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _client(args: argparse.Namespace):
-    from emulator.control_client import ControlClient
+    from urhil.emulator.control_client import ControlClient
 
     return ControlClient(args.control or os.environ.get("URHIL_CONTROL") or DEFAULT_CONTROL)
 
 
 def _fault(args: argparse.Namespace) -> int:
-    from emulator.control_client import ControlError
+    from urhil.emulator.control_client import ControlError
 
     try:
         c = _client(args)
@@ -111,8 +111,8 @@ def _fault(args: argparse.Namespace) -> int:
 
 
 def _proxy(args: argparse.Namespace) -> int:
-    from emulator.control_api import ControlServer
-    from emulator.faults.proxy import FaultProxy
+    from urhil.emulator.control_api import ControlServer
+    from urhil.emulator.faults.proxy import FaultProxy
 
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())

@@ -12,9 +12,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from emulator.arm.enums import ReportLevel, RuntimeState
-from emulator.arm.messages import ErrorCodeMessage, PopupMessage, RuntimeExceptionMessage, Stamped
-from emulator.arm.modes import Event, Refused
+from urhil.emulator.arm.enums import ReportLevel, RuntimeState
+from urhil.emulator.arm.messages import ErrorCodeMessage, PopupMessage, RuntimeExceptionMessage, Stamped
+from urhil.emulator.arm.modes import Event, Refused
 
 
 def _emit(arm, message) -> None:

@@ -10,7 +10,7 @@ import logging
 import selectors
 from typing import Any
 
-from emulator.clock import RealTimeClock
+from urhil.emulator.clock import RealTimeClock
 
 log = logging.getLogger(__name__)
 

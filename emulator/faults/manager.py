@@ -33,11 +33,11 @@ import time
 import weakref
 from typing import Any
 
-from emulator.faults import controller as ctl
-from emulator.faults import schedule as sched
-from emulator.faults import spec as specmod
-from emulator.faults.framing import parse_framing
-from emulator.faults.pipes import (
+from urhil.emulator.faults import controller as ctl
+from urhil.emulator.faults import schedule as sched
+from urhil.emulator.faults import spec as specmod
+from urhil.emulator.faults.framing import parse_framing
+from urhil.emulator.faults.pipes import (
     Bandwidth,
     Counter,
     Drop,
@@ -49,7 +49,7 @@ from emulator.faults.pipes import (
     Stall,
     Stats,
 )
-from emulator.transport.pipe import CUT_FIN, CUT_RST, Pipe
+from urhil.emulator.transport.pipe import CUT_FIN, CUT_RST, Pipe
 
 NS = 1_000_000_000
 _TIMED = {"latency", "bandwidth", "slice", "phase_offset"}
@@ -105,7 +105,7 @@ class _WatchedOutbox(list):
 class FaultManager:
     def __init__(self, cell=None, host=None, seed: int = 0) -> None:
         if host is None:
-            from emulator.faults.hosts import CellHost
+            from urhil.emulator.faults.hosts import CellHost
 
             host = CellHost(cell)
         self.cell = cell

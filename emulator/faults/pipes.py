@@ -25,8 +25,8 @@ import collections
 import random
 from typing import Any, Protocol
 
-from emulator.faults import framing as fr
-from emulator.transport.pipe import CUT_NONE, Pipe
+from urhil.emulator.faults import framing as fr
+from urhil.emulator.transport.pipe import CUT_NONE, Pipe
 
 QUEUE_LIMIT = 8 * 1024 * 1024  # bytes held per lane; beyond it new messages are dropped (counted)
 

@@ -32,10 +32,10 @@ import threading
 import time
 from typing import Any
 
-from emulator.capture.proxy_capture import ProxyCapture
-from emulator.config import STANDARD_PORTS
-from emulator.faults.manager import FaultManager
-from emulator.transport.pipe import CUT_RST
+from urhil.emulator.capture.proxy_capture import ProxyCapture
+from urhil.emulator.config import STANDARD_PORTS
+from urhil.emulator.faults.manager import FaultManager
+from urhil.emulator.transport.pipe import CUT_RST
 
 log = logging.getLogger(__name__)
 

@@ -36,7 +36,7 @@ import enum
 import math
 from typing import Any
 
-from emulator.faults.spec import ALIASES, CHANNELS
+from urhil.emulator.faults.spec import ALIASES, CHANNELS
 
 
 class S(enum.Enum):
@@ -161,7 +161,7 @@ def check_condition(raw: Any, arm_names: list[str], default_arm: str | None) -> 
         if not isinstance(c.get("contains"), str) or set(c) - {"arm", "contains"}:
             raise ValueError("when.message takes contains: a text")
     elif kind == "mode":
-        from emulator.arm.enums import RobotMode, SafetyMode
+        from urhil.emulator.arm.enums import RobotMode, SafetyMode
 
         keys = set(c) - {"arm"}
         if len(keys) != 1 or keys - {"safety", "robot"}:

@@ -228,7 +228,7 @@ def parse(raw: Any, arm_names: list[str], controller: bool = True) -> Spec:
         types = frozenset(types)
     framing = raw.get("framing")
     if framing is not None:
-        from emulator.faults.framing import parse_framing
+        from urhil.emulator.faults.framing import parse_framing
 
         if not isinstance(framing, str):
             raise ValueError("framing must be a string")
@@ -256,7 +256,7 @@ def parse(raw: Any, arm_names: list[str], controller: bool = True) -> Spec:
         if spec.duration is not None and spec.duration >= spec.repeat_every:
             raise ValueError("duration must be shorter than repeat.every")
     if raw.get("when") is not None:
-        from emulator.faults.schedule import check_condition
+        from urhil.emulator.faults.schedule import check_condition
 
         spec.when = check_condition(raw["when"], arm_names, arms[0] if len(arms) == 1 else None)
     if raw.get("seed") is not None:

@@ -28,8 +28,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-
-from models.mjcf import SceneObject, rpy_to_quat
+from urhil.models.mjcf import SceneObject, rpy_to_quat
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]

@@ -28,9 +28,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
-
-from models.cell import CellDescription
-from models.mjcf import (
+from urhil.models.cell import CellDescription
+from urhil.models.mjcf import (
     DEFAULT_KP,
     DEFAULT_KV,
     DEFAULT_TIMESTEP,
@@ -40,7 +39,7 @@ from models.mjcf import (
     SceneObject,
     cell_mjcf,
 )
-from models.params import get_params
+from urhil.models.params import get_params
 
 Array = NDArray[np.float64]
 

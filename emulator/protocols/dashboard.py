@@ -40,9 +40,9 @@ from dataclasses import dataclass
 from functools import lru_cache
 from typing import Literal, Protocol
 
-from emulator.arm.enums import RobotMode, RuntimeState
-from emulator.arm.status import ArmStatus
-from emulator.version import SoftwareVersion
+from urhil.emulator.arm.enums import RobotMode, RuntimeState
+from urhil.emulator.arm.status import ArmStatus
+from urhil.emulator.version import SoftwareVersion
 
 GREETING = b"Connected: Universal Robots Dashboard Server\n"
 MAX_LINE = 4096  # bytes; a real client never sends more than a path or a popup text

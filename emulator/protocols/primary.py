@@ -20,10 +20,10 @@ import struct
 from enum import IntEnum
 from itertools import chain
 
-from emulator.arm.enums import JointMode, MessageSource, ReportLevel, SafetyMode
-from emulator.arm.status import ArmStatus
-from emulator.version import SoftwareVersion
-from models.params import RobotParams
+from urhil.emulator.arm.enums import JointMode, MessageSource, ReportLevel, SafetyMode
+from urhil.emulator.arm.status import ArmStatus
+from urhil.emulator.version import SoftwareVersion
+from urhil.models.params import RobotParams
 
 ROBOT_STATE = 16
 ROBOT_MESSAGE = 20

@@ -39,9 +39,9 @@ import re
 from dataclasses import dataclass
 from enum import Enum
 
-from emulator.arm.status import ArmStatus
-from emulator.protocols.primary import MessageType, encode_version_message
-from emulator.protocols.script_framing import DEFAULT_MAX_PENDING, Program, ScriptFramer
+from urhil.emulator.arm.status import ArmStatus
+from urhil.emulator.protocols.primary import MessageType, encode_version_message
+from urhil.emulator.protocols.script_framing import DEFAULT_MAX_PENDING, Program, ScriptFramer
 
 
 @dataclass(frozen=True, slots=True)

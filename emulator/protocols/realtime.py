@@ -18,10 +18,10 @@ from __future__ import annotations
 
 import struct
 
-from emulator.arm.status import ArmStatus
-from emulator.protocols.primary_session import ScriptInput
-from emulator.protocols.script_framing import DEFAULT_MAX_PENDING
-from emulator.version import SoftwareVersion
+from urhil.emulator.arm.status import ArmStatus
+from urhil.emulator.protocols.primary_session import ScriptInput
+from urhil.emulator.protocols.script_framing import DEFAULT_MAX_PENDING
+from urhil.emulator.version import SoftwareVersion
 
 FULL_SIZE = 1220
 _FULL = struct.Struct(">i152d")

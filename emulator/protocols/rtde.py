@@ -42,8 +42,8 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
-from emulator.arm.status import ArmStatus
-from emulator.protocols.rtde_fields import (
+from urhil.emulator.arm.status import ArmStatus
+from urhil.emulator.protocols.rtde_fields import (
     IN_USE,
     NOT_FOUND,
     InputUnpacker,
@@ -51,7 +51,7 @@ from emulator.protocols.rtde_fields import (
     RTDEFieldCatalogue,
     frequency_divisor,
 )
-from emulator.version import SoftwareVersion
+from urhil.emulator.version import SoftwareVersion
 
 # ----------------------------------------------------------------------------- framing
 

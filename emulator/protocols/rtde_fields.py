@@ -18,8 +18,8 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from emulator.arm.status import ArmStatus
-from emulator.version import SoftwareVersion
+from urhil.emulator.arm.status import ArmStatus
+from urhil.emulator.version import SoftwareVersion
 
 NOT_FOUND = "NOT_FOUND"
 IN_USE = "IN_USE"

@@ -33,9 +33,8 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-
-from models.kinematics import rpy_to_matrix
-from models.mjcf import ARM_GEOM_GROUP, ENV_GEOM_GROUP, rpy_to_quat
+from urhil.models.kinematics import rpy_to_matrix
+from urhil.models.mjcf import ARM_GEOM_GROUP, ENV_GEOM_GROUP, rpy_to_quat
 
 Vec3 = tuple[float, float, float]
 

@@ -9,10 +9,10 @@ from __future__ import annotations
 
 from typing import Any
 
-from emulator.services.dashboard import DashboardService
-from emulator.services.primary import primary_services
-from emulator.services.realtime import realtime_services
-from emulator.services.rtde import RTDEService
+from urhil.emulator.services.dashboard import DashboardService
+from urhil.emulator.services.primary import primary_services
+from urhil.emulator.services.realtime import realtime_services
+from urhil.emulator.services.rtde import RTDEService
 
 
 def build_services(arm) -> dict[str, Any]:

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from emulator.protocols.dashboard import DashboardSession
-from emulator.transport.tcp import Connection
+from urhil.emulator.protocols.dashboard import DashboardSession
+from urhil.emulator.transport.tcp import Connection
 
 
 class DashboardService:

@@ -8,8 +8,8 @@ frames (the sequence shows the gap) and never stalls the cell. Input is read and
 
 from __future__ import annotations
 
-from emulator.protocols.pointcloud import encode
-from emulator.transport.tcp import Connection
+from urhil.emulator.protocols.pointcloud import encode
+from urhil.emulator.transport.tcp import Connection
 
 CELL = "cell"
 

@@ -13,7 +13,7 @@ the 47 of the real 3.5+/5.x layout.
 
 from __future__ import annotations
 
-from emulator.arm.messages import (
+from urhil.emulator.arm.messages import (
     ErrorCodeMessage,
     KeyMessage,
     PopupMessage,
@@ -22,10 +22,10 @@ from emulator.arm.messages import (
     SafetyModeMessage,
     TextMessage,
 )
-from emulator.protocols import primary as enc
-from emulator.protocols.primary_session import PortKind, PrimarySession
-from emulator.services.scripts import handle_script_events
-from emulator.transport.tcp import Connection
+from urhil.emulator.protocols import primary as enc
+from urhil.emulator.protocols.primary_session import PortKind, PrimarySession
+from urhil.emulator.services.scripts import handle_script_events
+from urhil.emulator.transport.tcp import Connection
 
 STATE_PERIOD_NS = 100_000_000
 

@@ -7,10 +7,10 @@ for it alone, without blocking the cell or closing the socket it will upload thr
 
 from __future__ import annotations
 
-from emulator.protocols.primary import MessageType
-from emulator.protocols.realtime import RealtimeEncoder, RealtimeSession
-from emulator.services.scripts import handle_script_events
-from emulator.transport.tcp import Connection
+from urhil.emulator.protocols.primary import MessageType
+from urhil.emulator.protocols.realtime import RealtimeEncoder, RealtimeSession
+from urhil.emulator.services.scripts import handle_script_events
+from urhil.emulator.transport.tcp import Connection
 
 
 class RealtimeService:

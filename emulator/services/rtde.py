@@ -8,16 +8,16 @@ from __future__ import annotations
 
 import logging
 
-from emulator.arm.rtde_inputs import apply_inputs
-from emulator.protocols.rtde import (
+from urhil.emulator.arm.rtde_inputs import apply_inputs
+from urhil.emulator.protocols.rtde import (
     CloseConnection,
     InputClaims,
     InputsReceived,
     RTDEServerSession,
     encode_text_message,
 )
-from emulator.protocols.rtde_fields import RTDEFieldCatalogue
-from emulator.transport.tcp import Connection
+from urhil.emulator.protocols.rtde_fields import RTDEFieldCatalogue
+from urhil.emulator.transport.tcp import Connection
 
 log = logging.getLogger(__name__)
 

@@ -4,15 +4,15 @@ from __future__ import annotations
 
 import logging
 
-from emulator.protocols.primary import encode_read_only_error
-from emulator.protocols.primary_session import (
+from urhil.emulator.protocols.primary import encode_read_only_error
+from urhil.emulator.protocols.primary_session import (
     CloseConnection,
     InputRejected,
     KeywordReceived,
     ScriptDiscarded,
     ScriptReceived,
 )
-from emulator.transport.tcp import Connection
+from urhil.emulator.transport.tcp import Connection
 
 log = logging.getLogger(__name__)
 

@@ -36,10 +36,10 @@ import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Protocol
 
-from emulator.transport.pipe import CUT_RST, Pipe
+from urhil.emulator.transport.pipe import CUT_RST, Pipe
 
 if TYPE_CHECKING:
-    from emulator.capture.recorder import Tap
+    from urhil.emulator.capture.recorder import Tap
 
 log = logging.getLogger(__name__)
 

@@ -10,12 +10,12 @@ slot's engine: threads per control cycle), ``builtins`` (pure built-ins), ``sock
 sockets); the arm-bound built-ins are in ``emulator.arm.script_host``.
 """
 
-from emulator.urscript import ast
-from emulator.urscript.errors import CompileError, ScriptRuntimeError
-from emulator.urscript.evaluate import DictScope, Scope, compile_expr, evaluate
-from emulator.urscript.lexer import tokenize
-from emulator.urscript.parser import parse, parse_expression
-from emulator.urscript.values import Matrix, Pose, copy_value, to_str
+from urhil.emulator.urscript import ast
+from urhil.emulator.urscript.errors import CompileError, ScriptRuntimeError
+from urhil.emulator.urscript.evaluate import DictScope, Scope, compile_expr, evaluate
+from urhil.emulator.urscript.lexer import tokenize
+from urhil.emulator.urscript.parser import parse, parse_expression
+from urhil.emulator.urscript.values import Matrix, Pose, copy_value, to_str
 
 __all__ = [
     "CompileError",

@@ -15,10 +15,9 @@ from collections.abc import Generator
 from typing import Any
 
 import numpy as np
-
-from emulator.urscript.compiler import UNDEF, BuiltinError, builtin, collect_builtins
-from emulator.urscript.values import Matrix, Pose, Value, to_str, type_name, wrap_int
-from models.kinematics import matrix_to_pose, matrix_to_rotvec, pose_to_matrix, rotvec_to_matrix
+from urhil.emulator.urscript.compiler import UNDEF, BuiltinError, builtin, collect_builtins
+from urhil.emulator.urscript.values import Matrix, Pose, Value, to_str, type_name, wrap_int
+from urhil.models.kinematics import matrix_to_pose, matrix_to_rotvec, pose_to_matrix, rotvec_to_matrix
 
 
 def num(v: Value) -> float | int:
@@ -344,7 +343,7 @@ class PureBuiltins:
 
     @builtin()
     def rpy2rotvec(self, rpy_vector: Value) -> list[float]:
-        from models.kinematics import rpy_to_matrix
+        from urhil.models.kinematics import rpy_to_matrix
 
         r, p, y = vec(rpy_vector, 3)
         return [float(x) for x in matrix_to_rotvec(rpy_to_matrix(r, p, y))]

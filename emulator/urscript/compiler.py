@@ -31,11 +31,11 @@ from collections.abc import Callable, Generator, Iterator
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from emulator.urscript import ast
-from emulator.urscript.errors import NAME_NOT_FOUND, CompileError, ScriptRuntimeError
-from emulator.urscript.evaluate import Code, compile_expr, get_index, set_index, truth
-from emulator.urscript.lexer import source_line
-from emulator.urscript.values import Matrix, Pose, Value, copy_value, type_name
+from urhil.emulator.urscript import ast
+from urhil.emulator.urscript.errors import NAME_NOT_FOUND, CompileError, ScriptRuntimeError
+from urhil.emulator.urscript.evaluate import Code, compile_expr, get_index, set_index, truth
+from urhil.emulator.urscript.lexer import source_line
+from urhil.emulator.urscript.values import Matrix, Pose, Value, copy_value, type_name
 
 
 class _Undef:
@@ -616,7 +616,7 @@ class _FunctionCompiler:
             return self._gcall(e)
         if isinstance(e, ast.Binary):
             lg, rg, op = self.gexpr(e.left), self.gexpr(e.right), e.op
-            from emulator.urscript.evaluate import binary_op
+            from urhil.emulator.urscript.evaluate import binary_op
 
             def gbin(s: list) -> Gen:
                 a = yield from lg(s)
@@ -631,7 +631,7 @@ class _FunctionCompiler:
             return gbin
         if isinstance(e, ast.Unary):
             og, op = self.gexpr(e.operand), e.op
-            from emulator.urscript.evaluate import unary_op
+            from urhil.emulator.urscript.evaluate import unary_op
 
             def gun(s: list) -> Gen:
                 return unary_op(op, (yield from og(s)), e)

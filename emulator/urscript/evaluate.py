@@ -39,9 +39,9 @@ from collections.abc import Callable
 from typing import Any, Protocol
 from weakref import WeakKeyDictionary
 
-from emulator.urscript import ast
-from emulator.urscript.errors import ScriptRuntimeError
-from emulator.urscript.values import (
+from urhil.emulator.urscript import ast
+from urhil.emulator.urscript.errors import ScriptRuntimeError
+from urhil.emulator.urscript.values import (
     INT_MAX,
     INT_MIN,
     Matrix,

@@ -28,11 +28,11 @@ import logging
 from collections.abc import Callable
 from typing import Any, Protocol
 
-from emulator.arm.messages import RobotMessage, RuntimeExceptionMessage
-from emulator.arm.program import Program
-from emulator.urscript import ast
-from emulator.urscript.builtins import KNOWN_UNSUPPORTED
-from emulator.urscript.compiler import (
+from urhil.emulator.arm.messages import RobotMessage, RuntimeExceptionMessage
+from urhil.emulator.arm.program import Program
+from urhil.emulator.urscript import ast
+from urhil.emulator.urscript.builtins import KNOWN_UNSUPPORTED
+from urhil.emulator.urscript.compiler import (
     SUSPEND,
     Builtin,
     CompiledProgram,
@@ -42,9 +42,9 @@ from emulator.urscript.compiler import (
     compile_program,
     runaway_error,
 )
-from emulator.urscript.errors import CompileError, ScriptRuntimeError
-from emulator.urscript.parser import parse
-from emulator.urscript.values import Value
+from urhil.emulator.urscript.errors import CompileError, ScriptRuntimeError
+from urhil.emulator.urscript.parser import parse
+from urhil.emulator.urscript.values import Value
 
 log = logging.getLogger(__name__)
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import re
 
-from emulator.urscript.errors import CompileError
+from urhil.emulator.urscript.errors import CompileError
 
 KEYWORDS = frozenset(
     {

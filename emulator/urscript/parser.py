@@ -21,10 +21,10 @@ never a RecursionError.
 
 from __future__ import annotations
 
-from emulator.urscript import ast
-from emulator.urscript.errors import CompileError
-from emulator.urscript.lexer import EOF, FLOAT, INT, LABEL, NAME, STRING, Token, source_line, tokenize
-from emulator.urscript.values import INT_MAX, INT_MIN
+from urhil.emulator.urscript import ast
+from urhil.emulator.urscript.errors import CompileError
+from urhil.emulator.urscript.lexer import EOF, FLOAT, INT, LABEL, NAME, STRING, Token, source_line, tokenize
+from urhil.emulator.urscript.values import INT_MAX, INT_MIN
 
 _BINARY_PREC = {
     "or": 1, "xor": 2, "and": 3,

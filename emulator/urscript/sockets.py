@@ -33,10 +33,10 @@ import struct
 from collections.abc import Callable, Generator
 from typing import Any
 
-from emulator.transport.pipe import CUT_RST, Pipe
-from emulator.urscript.builtins import _int, fnum, frames_for
-from emulator.urscript.compiler import BuiltinError, builtin
-from emulator.urscript.values import Value, to_str, type_name, wrap_int
+from urhil.emulator.transport.pipe import CUT_RST, Pipe
+from urhil.emulator.urscript.builtins import _int, fnum, frames_for
+from urhil.emulator.urscript.compiler import BuiltinError, builtin
+from urhil.emulator.urscript.values import Value, to_str, type_name, wrap_int
 
 log = logging.getLogger(__name__)
 

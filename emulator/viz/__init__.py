@@ -14,8 +14,8 @@ __all__ = ["CellRecorder"]
 def __getattr__(name: str) -> Any:
     if name == "CellRecorder":
         try:
-            from emulator.viz.recorder import CellRecorder
+            from urhil.emulator.viz.recorder import CellRecorder
         except ImportError as e:  # rerun (rerun-sdk) missing
-            raise ImportError(f"emulator.viz needs rerun-sdk (pip install 'urhil[viz]'): {e}") from e
+            raise ImportError(f"urhil.emulator.viz needs rerun-sdk (pip install 'urhil[viz]'): {e}") from e
         return CellRecorder
     raise AttributeError(name)

@@ -37,13 +37,12 @@ import mujoco
 import numpy as np
 import pyarrow as pa
 import rerun as rr
-
-from emulator.viz import columns as col
-from emulator.viz.scene import SceneBody, scene_bodies
-from emulator.viz.viewer import DEFAULT_PORT, open_viewer
+from urhil.emulator.viz import columns as col
+from urhil.emulator.viz.scene import SceneBody, scene_bodies
+from urhil.emulator.viz.viewer import DEFAULT_PORT, open_viewer
 
 if TYPE_CHECKING:
-    from emulator.cell import Cell
+    from urhil.emulator.cell import Cell
 
 log = logging.getLogger(__name__)
 

@@ -12,8 +12,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
-
-from models.mjcf import PLATE_BODY, SCENE_BODY, TABLE_BODY
+from urhil.models.mjcf import PLATE_BODY, SCENE_BODY, TABLE_BODY
 
 _SHAPES = {
     int(mujoco.mjtGeom.mjGEOM_CAPSULE): "capsules",

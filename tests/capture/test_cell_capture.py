@@ -11,10 +11,10 @@ import threading
 import time
 
 import pytest
+from urhil.emulator.capture.decode import decode_file
+from urhil.emulator.capture.pcap import write_capture
+from urhil.emulator.capture.recorder import ArmLog
 
-from emulator.capture.decode import decode_file
-from emulator.capture.pcap import write_capture
-from emulator.capture.recorder import ArmLog
 from tests.faults.wire import endpoint as wire_endpoint
 from tests.faults.wire import make_cell
 

@@ -13,8 +13,7 @@ import urllib.request
 from pathlib import Path
 
 import pytest
-
-from emulator.capture.decode import decode_file
+from urhil.emulator.capture.decode import decode_file
 
 rtde_receive = pytest.importorskip("rtde_receive")
 dashboard_client = pytest.importorskip("dashboard_client")
@@ -91,7 +90,7 @@ def test_the_dump_writes_one_pcap_per_arm_that_scapy_reads(captured):
     assert {29999, 30001, 30004} <= ports
     assert all(len(p[scapy_all.IP]) <= 65535 for p in tcp)
     # the per-packet scapy binding: RTDE segments from 30004 hold whole packages
-    from emulator.capture import dissect
+    from urhil.emulator.capture import dissect
 
     segs = [p[scapy_all.TCP].payload for p in tcp if p[scapy_all.TCP].sport == 30004
             and len(p[scapy_all.TCP].payload)]

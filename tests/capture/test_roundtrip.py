@@ -12,10 +12,10 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from urhil.emulator.capture.decode import decode_file
+from urhil.emulator.capture.pcap import write_capture
+from urhil.emulator.capture.recorder import IN, OUT, ArmLog
 
-from emulator.capture.decode import decode_file
-from emulator.capture.pcap import write_capture
-from emulator.capture.recorder import IN, OUT, ArmLog
 from tests.capture import wire
 
 scapy_all = pytest.importorskip("scapy.all")

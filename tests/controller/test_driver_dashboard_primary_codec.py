@@ -6,8 +6,7 @@ import struct
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from controller.driver.dashboard_codec import (
+from urhil.controller.driver.dashboard_codec import (
     DashboardSession,
     Greeting,
     ProtocolError,
@@ -20,8 +19,8 @@ from controller.driver.dashboard_codec import (
     parse_safety_mode,
     parse_safety_status,
 )
-from controller.driver.enums import ProgramState, RobotMode, SafetyMode
-from controller.driver.primary_codec import (
+from urhil.controller.driver.enums import ProgramState, RobotMode, SafetyMode
+from urhil.controller.driver.primary_codec import (
     ErrorCode,
     KeyMessage,
     OtherPackage,
@@ -36,7 +35,7 @@ from controller.driver.primary_codec import (
     encode_script,
     program_name,
 )
-from controller.driver.primary_codec import ProtocolError as PrimaryProtocolError
+from urhil.controller.driver.primary_codec import ProtocolError as PrimaryProtocolError
 
 line_st = st.text(alphabet=st.characters(min_codepoint=33, max_codepoint=126), min_size=1, max_size=80)
 

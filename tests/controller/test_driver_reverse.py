@@ -10,9 +10,8 @@ import time
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from controller.driver.reverse import ReverseError, ReversePorts, ReverseServer
-from controller.driver.reverse_codec import (
+from urhil.controller.driver.reverse import ReverseError, ReversePorts, ReverseServer
+from urhil.controller.driver.reverse_codec import (
     CHANNELS,
     ArmLink,
     Int32Reader,
@@ -26,7 +25,8 @@ from controller.driver.reverse_codec import (
     encode_script_command,
     encode_trajectory_start,
 )
-from controller.driver.robot_program import ProgramConfig, render
+from urhil.controller.driver.robot_program import ProgramConfig, render
+
 from urhil.pytest_plugin.process import free_ports
 
 joint = st.floats(min_value=-2000.0, max_value=2000.0, allow_nan=False)
@@ -268,7 +268,7 @@ def test_ports_per_arm() -> None:
 
 
 def test_program_renders_and_parses() -> None:
-    from emulator.urscript.parser import parse  # tests may use the emulator; the driver never does
+    from urhil.emulator.urscript.parser import parse  # tests may use the emulator; the driver never does
 
     for e_series in (True, False):
         cfg = ProgramConfig(pc_host="198.51.100.5", command_port=50005, trajectory_port=50006, script_port=50007,

@@ -9,8 +9,7 @@ import struct
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from controller.driver.rtde_codec import (
+from urhil.controller.driver.rtde_codec import (
     ControllerVersion,
     DataPackage,
     PauseReply,

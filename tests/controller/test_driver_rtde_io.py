@@ -9,8 +9,7 @@ import threading
 import time
 
 import pytest
-
-from controller.driver.rtde import RtdeConnection, RtdeInUse, RtdeNotFound
+from urhil.controller.driver.rtde import RtdeConnection, RtdeInUse, RtdeNotFound
 
 TYPES = {"timestamp": ("DOUBLE", "d"), "actual_q": ("VECTOR6D", "6d"), "robot_mode": ("INT32", "i"),
          "input_int_register_24": ("INT32", "i")}

@@ -9,9 +9,9 @@ import sys
 import time
 
 import pytest
+from urhil.controller.driver import rtde
+from urhil.controller.driver.rtde import RtdeConnection
 
-from controller.driver import rtde
-from controller.driver.rtde import RtdeConnection
 from tests.controller.test_driver_rtde_io import FakeController
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="SO_TIMESTAMPNS is Linux")

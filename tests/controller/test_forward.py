@@ -6,11 +6,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from controller.config import ConfigError, from_dict
-from controller.forward import Waypoints, check_targets, interpolation_error, plan_points, robot_targets
-from controller.kinematics import CellKinematics
-from controller.motion import (
+from urhil.controller.config import ConfigError, from_dict
+from urhil.controller.forward import Waypoints, check_targets, interpolation_error, plan_points, robot_targets
+from urhil.controller.kinematics import CellKinematics
+from urhil.controller.motion import (
     JointLimits,
     JointTrajectory,
     LimitViolation,
@@ -22,8 +21,8 @@ from controller.motion import (
     require_fraction,
     tcp_speed_cap,
 )
-from models.cell import dual_cell
-from scenarios.tasks import standard_carry
+from urhil.models.cell import dual_cell
+from urhil.scenarios.tasks import standard_carry
 
 ARMS = [{"host": "127.0.0.2"}, {"host": "127.0.0.3"}]
 

@@ -10,8 +10,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from controller.kinematics import (
+from urhil.controller.kinematics import (
     CellKinematics,
     inv_transform,
     matrix_to_pose,
@@ -19,9 +18,9 @@ from controller.kinematics import (
     pose_error,
     pose_to_matrix,
 )
-from models.cell import dual_cell
-from models.kinematics import fk as dh_fk
-from models.kinematics import rpy_to_matrix
+from urhil.models.cell import dual_cell
+from urhil.models.kinematics import fk as dh_fk
+from urhil.models.kinematics import rpy_to_matrix
 
 MODELS = ["ur10", "ur10e"]
 TCP = (0.01, -0.02, 0.15, 0.1, -0.2, 0.3)  # a gripper-like offset (m, rotation vector)

@@ -7,9 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
-
-from controller.kinematics import CellKinematics, pose_error
-from controller.motion import (
+from urhil.controller.kinematics import CellKinematics, pose_error
+from urhil.controller.motion import (
     CartesianPathError,
     JointLimits,
     carry_trajectory,
@@ -20,9 +19,9 @@ from controller.motion import (
     stop_along_path,
     tcp_speed_cap,
 )
-from models.cell import dual_cell
-from models.kinematics import rpy_to_matrix
-from scenarios.tasks import pose
+from urhil.models.cell import dual_cell
+from urhil.models.kinematics import rpy_to_matrix
+from urhil.scenarios.tasks import pose
 
 DT = 0.002
 V_TCP = 0.25

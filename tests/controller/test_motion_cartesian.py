@@ -6,11 +6,16 @@ import math
 
 import numpy as np
 import pytest
-
-from controller.kinematics import CellKinematics, pose_error, rotvec_to_matrix
-from controller.motion import CartesianPathError, JointLimits, cartesian_path, require_fraction, straight_line
-from controller.motion.cartesian import interpolate
-from models.cell import dual_cell
+from urhil.controller.kinematics import CellKinematics, pose_error, rotvec_to_matrix
+from urhil.controller.motion import (
+    CartesianPathError,
+    JointLimits,
+    cartesian_path,
+    require_fraction,
+    straight_line,
+)
+from urhil.controller.motion.cartesian import interpolate
+from urhil.models.cell import dual_cell
 
 TCP = (0.0, 0.0, 0.12, 0.0, 0.0, 0.4)
 

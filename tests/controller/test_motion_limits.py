@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from controller.motion import (
+from urhil.controller.motion import (
     DEFAULT_QDD_MAX,
     CommandGuard,
     JointLimits,
@@ -17,8 +16,8 @@ from controller.motion import (
     check,
     check_trajectory,
 )
-from models.cell import dual_cell
-from models.params import UR10, UR10E
+from urhil.models.cell import dual_cell
+from urhil.models.params import UR10, UR10E
 
 LIM = JointLimits.for_cell(dual_cell("ur10e"))
 

@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from controller.motion import (
+from urhil.controller.motion import (
     JointLimits,
     PlanningError,
     PolyPath,
@@ -18,7 +17,7 @@ from controller.motion import (
     parameterize,
     ruckig_stop,
 )
-from models.cell import dual_cell
+from urhil.models.cell import dual_cell
 
 LIM = JointLimits.for_cell(dual_cell("ur10"))
 DT = 0.002

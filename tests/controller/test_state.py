@@ -5,9 +5,8 @@ from __future__ import annotations
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from controller.hal.base import ArmState
-from controller.state import ClockEstimator, StateSync
+from urhil.controller.hal.base import ArmState
+from urhil.controller.state import ClockEstimator, StateSync
 
 
 def state(arm: str, seq: int, tau: float, host: float, q: float, qd: float = 0.0, **kw) -> ArmState:  # noqa: ANN003

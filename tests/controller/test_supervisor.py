@@ -7,10 +7,10 @@ import threading
 import time
 
 import pytest
+from urhil.controller.hal.base import HalError
+from urhil.controller.state import StateSync
+from urhil.controller.supervisor import Supervisor, classify
 
-from controller.hal.base import HalError
-from controller.state import StateSync
-from controller.supervisor import Supervisor, classify
 from tests.controller.test_state import state
 
 

@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from emulator import config
-from emulator.arm.enums import RobotMode, SafetyMode
-from emulator.cell import Cell
+from urhil.emulator import config
+from urhil.emulator.arm.enums import RobotMode, SafetyMode
+from urhil.emulator.cell import Cell
 
 TARGET = [0.4, -1.3, 1.4, -1.7, -1.4, 0.3]
 

@@ -1,8 +1,7 @@
 from __future__ import annotations
 
 import pytest
-
-from emulator import config
+from urhil.emulator import config
 
 
 def test_default_cell_is_two_arms_on_their_own_loopback_addresses():

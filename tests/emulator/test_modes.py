@@ -5,9 +5,8 @@ from __future__ import annotations
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-
-from emulator.arm.enums import RobotMode, SafetyMode
-from emulator.arm.modes import ErrorCode, Event, ModeMachine, Refused, SafetyChanged
+from urhil.emulator.arm.enums import RobotMode, SafetyMode
+from urhil.emulator.arm.modes import ErrorCode, Event, ModeMachine, Refused, SafetyChanged
 
 
 def powered_up(now: float = 0.0) -> ModeMachine:

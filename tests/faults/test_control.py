@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import pytest
+from urhil.emulator import config
+from urhil.emulator.cell import Cell
+from urhil.emulator.control_api import ControlServer
+from urhil.emulator.control_client import ControlClient, ControlError
+from urhil.emulator.faults.proxy import FaultProxy
 
-from emulator import config
-from emulator.cell import Cell
-from emulator.control_api import ControlServer
-from emulator.control_client import ControlClient, ControlError
-from emulator.faults.proxy import FaultProxy
 from tests.faults.wire import fresh_host
 from urhil.cli import main
 

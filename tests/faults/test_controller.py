@@ -5,9 +5,9 @@ from __future__ import annotations
 from types import SimpleNamespace
 
 import pytest
+from urhil.emulator.arm.enums import RuntimeState, SafetyMode
+from urhil.scenarios.tasks import paired_trace
 
-from emulator.arm.enums import RuntimeState, SafetyMode
-from scenarios.tasks import paired_trace
 from tests.faults.wire import RTDE, Lines, Primary, make_cell
 
 CYCLES_PER_S = 500  # ur10e

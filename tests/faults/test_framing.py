@@ -6,9 +6,8 @@ import struct
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from emulator.faults import framing as fr
-from emulator.faults.pipes import Drop, Lane, Latency, Slice, Stats
+from urhil.emulator.faults import framing as fr
+from urhil.emulator.faults.pipes import Drop, Lane, Latency, Slice, Stats
 
 
 def rtde_msg(payload: bytes, t: int) -> bytes:

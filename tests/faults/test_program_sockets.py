@@ -6,8 +6,8 @@ import socket
 import threading
 import time
 
-from emulator import config
-from emulator.cell import Cell
+from urhil.emulator import config
+from urhil.emulator.cell import Cell
 
 
 def server():

@@ -7,10 +7,10 @@ import struct
 import time
 
 import pytest
+from urhil.emulator import config
+from urhil.emulator.cell import Cell
+from urhil.emulator.faults.proxy import FaultProxy, ScriptRewriter
 
-from emulator import config
-from emulator.cell import Cell
-from emulator.faults.proxy import FaultProxy, ScriptRewriter
 from tests.faults.wire import fresh_host
 from tests.integration.rtde_probe import RTDEProbe
 
@@ -141,7 +141,7 @@ def test_rewriter_touches_only_socket_open():
 def test_capture_shows_the_arm_side_of_a_faulty_link(setup, tmp_path):
     """The proxy's pcap is what the arm saw: dashboard commands and replies, and of a program
     socket whose PC->arm messages the proxy drops, only the messages that reached the arm."""
-    from emulator.capture.decode import decode_file
+    from urhil.emulator.capture.decode import decode_file
 
     _, proxy = setup
     proxy.capture.start()

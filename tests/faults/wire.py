@@ -8,8 +8,8 @@ import os
 import socket
 import struct
 
-from emulator import config
-from emulator.cell import Cell
+from urhil.emulator import config
+from urhil.emulator.cell import Cell
 
 _n = itertools.count()
 RTDE_FIELDS = ["timestamp", "safety_mode", "safety_status_bits", "robot_mode", "actual_q"]

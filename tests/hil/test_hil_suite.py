@@ -6,8 +6,7 @@ from __future__ import annotations
 import time
 
 import pytest
-
-from controller.driver import DashboardClient, PrimaryClient, RtdeConnection
+from urhil.controller.driver import DashboardClient, PrimaryClient, RtdeConnection
 
 rtde_receive = pytest.importorskip("rtde_receive")
 rtde_control = pytest.importorskip("rtde_control")

@@ -8,12 +8,12 @@ import socket
 import threading
 import time
 
-from controller.dual import DualArmController
-from controller.hal import make_backend
-from controller.kinematics import CellKinematics
-from controller.motion import check
-from models.cell import dual_cell
-from scenarios.tasks import CarryTask, pose, relative_errors, standard_carry  # noqa: F401 - re-exported
+from urhil.controller.dual import DualArmController
+from urhil.controller.hal import make_backend
+from urhil.controller.kinematics import CellKinematics
+from urhil.controller.motion import check
+from urhil.models.cell import dual_cell
+from urhil.scenarios.tasks import CarryTask, pose, relative_errors, standard_carry  # noqa: F401 - re-exported
 
 MODELS = ["ur10e", "ur10"]
 

@@ -8,8 +8,7 @@ import subprocess
 import sys
 
 import pytest
-
-from emulator.config import STANDARD_PORTS
+from urhil.emulator.config import STANDARD_PORTS
 
 dashboard_client = pytest.importorskip("dashboard_client")
 

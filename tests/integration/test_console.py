@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import io
 
-from emulator.control_client import ControlClient
+from urhil.emulator.control_client import ControlClient
+
 from urhil.console import Console
 
 

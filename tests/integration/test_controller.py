@@ -8,8 +8,8 @@ import math
 
 import numpy as np
 import pytest
+from urhil.scenarios.tasks import carry_errors
 
-from scenarios.tasks import carry_errors
 from tests.integration.controller_cell import (
     MODELS,
     all_within_limits,

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from urhil.controller.cli import HOME
 
-from controller.cli import HOME
 from tests.integration.controller_cell import free_port_base
 
 
@@ -71,8 +71,9 @@ def test_control_home_then_carry(start_emulator, tmp_path) -> None:
     print(r.stdout, r.stderr[-2000:])
     assert r.returncode == 0 and re.search(r"carry: done after \d+ recoveries", r.stdout)
     # the left TCP ended 0.3 m along +y from the carry's start
-    from controller.kinematics import CellKinematics
-    from models.cell import dual_cell
+    from urhil.controller.kinematics import CellKinematics
+    from urhil.models.cell import dual_cell
+
     from tests.integration.controller_cell import standard_carry
 
     kin = CellKinematics(dual_cell("ur10e"))

@@ -9,14 +9,14 @@ import math
 
 import numpy as np
 import pytest
+from urhil.controller.driver import ProgramConfig
+from urhil.controller.forward import Waypoints, robot_targets
+from urhil.controller.hal import ArmState
+from urhil.controller.hal.base import PROTECTIVE_STOP_BIT
+from urhil.controller.motion import check
+from urhil.emulator.arm.motion import ServoJ
+from urhil.scenarios.tasks import carry_errors
 
-from controller.driver import ProgramConfig
-from controller.forward import Waypoints, robot_targets
-from controller.hal import ArmState
-from controller.hal.base import PROTECTIVE_STOP_BIT
-from controller.motion import check
-from emulator.arm.motion import ServoJ
-from scenarios.tasks import carry_errors
 from tests.integration.controller_cell import carry_with_protective_stop, controller_for, standard_carry
 
 MODELS = ["ur10e", "ur10"]

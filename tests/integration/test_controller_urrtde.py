@@ -7,8 +7,8 @@ import math
 
 import numpy as np
 import pytest
+from urhil.controller.motion import check
 
-from controller.motion import check
 from tests.integration.controller_cell import UR_RTDE_P95, controller_for, relative_errors, standard_carry
 
 pytest.importorskip("rtde_control")

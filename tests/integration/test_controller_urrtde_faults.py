@@ -17,9 +17,9 @@ import time
 
 import numpy as np
 import pytest
+from urhil.controller.hal import HalError
+from urhil.scenarios.tasks import carry_errors
 
-from controller.hal import HalError
-from scenarios.tasks import carry_errors
 from tests.integration.controller_cell import UR_RTDE_P95, carry_with_fault, controller_for, standard_carry
 from tests.integration.test_controller_faults import rest_time
 

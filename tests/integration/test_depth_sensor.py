@@ -7,8 +7,7 @@ import re
 
 import numpy as np
 import pytest
-
-from controller.perception.cloud_client import CloudClient
+from urhil.controller.perception.cloud_client import CloudClient
 
 STEP_NS = 8_000_000  # CB3 cell
 

@@ -8,12 +8,9 @@ from __future__ import annotations
 
 import math
 import time
-from pathlib import Path
 
 import pytest
-
-import emulator
-from controller.driver import (
+from urhil.controller.driver import (
     ArmDriver,
     DashboardClient,
     PrimaryClient,
@@ -26,11 +23,9 @@ from controller.driver import (
     TrajectoryResult,
     start_synchronised,
 )
-from controller.driver.primary_codec import KeyMessage, TextMessage
-from urhil.pytest_plugin.process import free_ports
+from urhil.controller.driver.primary_codec import KeyMessage, TextMessage
 
-INTERPRETER = "install_interpreter" in (Path(emulator.__file__).parent / "cell.py").read_text()
-needs_interpreter = pytest.mark.skipif(not INTERPRETER, reason="urhil emulate does not run URScript yet")
+from urhil.pytest_plugin.process import free_ports
 
 
 def cell(start_emulator, model: str = "ur10e", boot: str = "running"):  # noqa: ANN001, ANN201
@@ -100,8 +95,7 @@ def test_primary_sees_version_state_and_program_lifecycle(start_emulator) -> Non
         key = p.send_program_and_wait_started('def urhil_probe():\n  textmsg("probe says hi")\nend\n', timeout=3.0)
         assert isinstance(key, KeyMessage) and key.text == "urhil_probe"
         p.wait_program_stopped("urhil_probe", since, 3.0)
-        if INTERPRETER:
-            assert any(isinstance(m, TextMessage) and m.text == "probe says hi" for _, m in p.messages)
+        assert any(isinstance(m, TextMessage) and m.text == "probe says hi" for _, m in p.messages)
 
 
 # ------------------------------------------------------------------------------- end to end (program)
@@ -118,7 +112,6 @@ def drivers(emu, model_e: bool = True, **kw):  # noqa: ANN001, ANN003, ANN201
     return out
 
 
-@needs_interpreter
 def test_servo_stream_trajectory_and_script_commands(start_emulator) -> None:
     emu = cell(start_emulator, "ur10e", boot="power_off")
     arms = drivers(emu)
@@ -175,7 +168,6 @@ def _motion_start(d: ArmDriver, q0: list[float], since_seq: int, timeout: float)
     raise AssertionError(f"{d.name} did not move")
 
 
-@needs_interpreter
 def test_synchronised_start_of_both_arms(start_emulator) -> None:
     emu = cell(start_emulator, "ur10e")
     arms = drivers(emu)
@@ -201,7 +193,6 @@ def test_synchronised_start_of_both_arms(start_emulator) -> None:
             d.close()
 
 
-@needs_interpreter
 def test_silent_pc_stops_the_arm_and_the_program_is_restarted(start_emulator) -> None:
     emu = cell(start_emulator, "ur10e")
     (left, right) = drivers(emu, program=ProgramConfig(stop_acc=8.0))

@@ -10,8 +10,8 @@ import time
 
 import numpy as np
 import pytest
+from urhil.emulator.control_client import ControlClient
 
-from emulator.control_client import ControlClient
 from tests.integration.emulator_process import SubnetLease
 
 rtde_receive = pytest.importorskip("rtde_receive")

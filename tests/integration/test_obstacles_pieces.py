@@ -12,22 +12,22 @@ import time
 
 import numpy as np
 import pytest
+from urhil.controller.config import ConfigError, build_controller, from_dict
+from urhil.controller.dual import DualArmController, RunResult
+from urhil.controller.hal import HalError
+from urhil.controller.kinematics import CellKinematics, inv_transform, pose_error
+from urhil.controller.motion import JointLimits, carry_trajectory
+from urhil.controller.motion.splice import SplicedTrajectory
+from urhil.controller.perception.feed import CloudFeed
+from urhil.controller.perception.geometry import ArmGeometry, HeldObject, segment_segment_distance
+from urhil.controller.perception.hooks import LoopHooks, stop_on_path
+from urhil.controller.perception.monitor import MonitorConfig, ObstacleMonitor
+from urhil.controller.perception.replan import Plan
+from urhil.controller.perception.synthetic import Box
+from urhil.emulator.protocols.pointcloud import encode_cloud
+from urhil.models.cell import dual_cell
+from urhil.scenarios.tasks import standard_carry
 
-from controller.config import ConfigError, build_controller, from_dict
-from controller.dual import DualArmController, RunResult
-from controller.hal import HalError
-from controller.kinematics import CellKinematics, inv_transform, pose_error
-from controller.motion import JointLimits, carry_trajectory
-from controller.motion.splice import SplicedTrajectory
-from controller.perception.feed import CloudFeed
-from controller.perception.geometry import ArmGeometry, HeldObject, segment_segment_distance
-from controller.perception.hooks import LoopHooks, stop_on_path
-from controller.perception.monitor import MonitorConfig, ObstacleMonitor
-from controller.perception.replan import Plan
-from controller.perception.synthetic import Box
-from emulator.protocols.pointcloud import encode_cloud
-from models.cell import dual_cell
-from scenarios.tasks import standard_carry
 from tests.perception.scene import box_surface
 
 HELD = HeldObject(0.03)
@@ -281,7 +281,7 @@ def test_self_clearance_sees_a_wrist_folded_into_the_upper_arm(carry: Carry) -> 
     folded[2] = -3.0  # the left elbow nearly closed: the wrist comes back onto the upper arm
     assert geo.self_clearance(geo.place(q)) > 0.005 and geo.self_clearance(geo.place(folded)) < -0.05
     # The physics (MuJoCo, the emulator's world) agrees: contact there, none at the carry's start.
-    from emulator.physics.world import CellPhysics
+    from urhil.emulator.physics.world import CellPhysics
 
     world = CellPhysics(carry.kin.cell)
     for x, touching in ((q, False), (folded, True)):

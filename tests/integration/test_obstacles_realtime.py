@@ -11,12 +11,11 @@ asserted is the safe one: completed, or stopped by one of those faults, never to
 from __future__ import annotations
 
 import pytest
-
-from scenarios import oracles as o
-from scenarios import scene_oracles as so
-from scenarios.base import Scenario
-from scenarios.library import CLEARANCE, HELD_R
-from scenarios.runner import format_report, run
+from urhil.scenarios import oracles as o
+from urhil.scenarios import scene_oracles as so
+from urhil.scenarios.base import Scenario
+from urhil.scenarios.library import CLEARANCE, HELD_R
+from urhil.scenarios.runner import format_report, run
 
 BOX_IN_PATH = {"name": "box", "shape": "box", "size": [0.07, 0.07, 0.1], "pos": [0.0, -0.1, 0.2], "kinematic": True}
 

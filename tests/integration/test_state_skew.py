@@ -23,9 +23,9 @@ import time
 from collections.abc import Sequence
 
 import numpy as np
+from urhil.controller.hal import ArmState
+from urhil.controller.state import StateSync
 
-from controller.hal import ArmState
-from controller.state import StateSync
 from tests.integration.controller_cell import controller_for
 
 BOUND = 3e-4  # s, the requirement on the pair's residual skew

@@ -13,9 +13,9 @@ import time
 
 import numpy as np
 import pytest
+from urhil.models.kinematics import fk, matrix_to_pose, pose_to_matrix
+from urhil.models.params import get_params
 
-from models.kinematics import fk, matrix_to_pose, pose_to_matrix
-from models.params import get_params
 from tests.integration.conftest import node_failed
 
 rtde_control = pytest.importorskip("rtde_control")

@@ -8,12 +8,11 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 import pytest
-
-from models.cell import ArmMount, CellDescription, dual_cell, linear_cell
-from models.kinematics import fk
-from models.mjcf import DEFAULT_KP, DEFAULT_KV, SceneObject, cell_mjcf
-from models.params import HOME_Q, UR10, UR10E, get_params
-from models.urdf import arm_urdf, cell_urdf
+from urhil.models.cell import ArmMount, CellDescription, dual_cell, linear_cell
+from urhil.models.kinematics import fk
+from urhil.models.mjcf import DEFAULT_KP, DEFAULT_KV, SceneObject, cell_mjcf
+from urhil.models.params import HOME_Q, UR10, UR10E, get_params
+from urhil.models.urdf import arm_urdf, cell_urdf
 
 MODELS = ["ur10", "ur10e"]
 MIXED = CellDescription((ArmMount("left", "ur10", (-0.5, 0.0, 0.0)),

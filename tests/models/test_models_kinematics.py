@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from models.kinematics import (
+from urhil.models.kinematics import (
     dh_transform,
     fk,
     fk_all,
@@ -21,7 +20,7 @@ from models.kinematics import (
     pose_to_matrix,
     rotvec_to_matrix,
 )
-from models.params import HOME_Q, UR10, UR10E
+from urhil.models.params import HOME_Q, UR10, UR10E
 
 PARAMS = [UR10, UR10E]
 IDS = ["ur10", "ur10e"]

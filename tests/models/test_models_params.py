@@ -10,10 +10,9 @@ from pathlib import Path
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from models.cell import ArmMount, CellDescription, dual_cell, linear_cell
-from models.kinhash import hash_bytes, kinematics_hash, kinematics_text
-from models.params import JOINT_NAMES, UR10, UR10E, get_params
+from urhil.models.cell import ArmMount, CellDescription, dual_cell, linear_cell
+from urhil.models.kinhash import hash_bytes, kinematics_hash, kinematics_text
+from urhil.models.params import JOINT_NAMES, UR10, UR10E, get_params
 
 # --- params ----------------------------------------------------------------------------------
 

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
-
-from controller.kinematics import CellKinematics
-from controller.perception.synthetic import Box
-from models.cell import dual_cell
-from scenarios.tasks import standard_carry
+from urhil.controller.kinematics import CellKinematics
+from urhil.controller.perception.synthetic import Box
+from urhil.models.cell import dual_cell
+from urhil.scenarios.tasks import standard_carry
 
 RES = 0.02
 

@@ -8,12 +8,12 @@ import mujoco
 import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from urhil.controller.perception.distance import DistanceQuery
+from urhil.controller.perception.geometry import ArmGeometry, HeldObject
+from urhil.controller.perception.occupancy import OccupancyMap, voxel_boxes
+from urhil.controller.perception.synthetic import Box
+from urhil.models.mjcf import cell_mjcf
 
-from controller.perception.distance import DistanceQuery
-from controller.perception.geometry import ArmGeometry, HeldObject
-from controller.perception.occupancy import OccupancyMap, voxel_boxes
-from controller.perception.synthetic import Box
-from models.mjcf import cell_mjcf
 from tests.perception.scene import RES, box_surface, capsule_box_brute, carry_kin, carry_start
 
 

@@ -9,16 +9,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pytest
+from urhil.controller.kinematics import CellKinematics, inv_transform, pose_error
+from urhil.controller.motion import JointLimits, JointTrajectory, carry_trajectory, check_trajectory
+from urhil.controller.motion.trajectory import Trajectory
+from urhil.controller.perception.geometry import ArmGeometry, HeldObject
+from urhil.controller.perception.monitor import MonitorConfig, ObstacleMonitor
+from urhil.controller.perception.replan import SAFETY, Plan
+from urhil.controller.perception.synthetic import Box, capsule_points
+from urhil.models.cell import dual_cell
+from urhil.scenarios.tasks import standard_carry
 
-from controller.kinematics import CellKinematics, inv_transform, pose_error
-from controller.motion import JointLimits, JointTrajectory, carry_trajectory, check_trajectory
-from controller.motion.trajectory import Trajectory
-from controller.perception.geometry import ArmGeometry, HeldObject
-from controller.perception.monitor import MonitorConfig, ObstacleMonitor
-from controller.perception.replan import SAFETY, Plan
-from controller.perception.synthetic import Box, capsule_points
-from models.cell import dual_cell
-from scenarios.tasks import standard_carry
 from tests.perception.scene import box_surface, capsule_box_brute
 
 DT = 0.008  # CB3 control cycle

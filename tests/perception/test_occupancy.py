@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from urhil.controller.perception.geometry import ArmGeometry
+from urhil.controller.perception.occupancy import OccupancyMap, Region, SelfFilter, voxel_boxes
+from urhil.controller.perception.synthetic import Box, Camera, capsule_points, cell_surfaces
 
-from controller.perception.geometry import ArmGeometry
-from controller.perception.occupancy import OccupancyMap, Region, SelfFilter, voxel_boxes
-from controller.perception.synthetic import Box, Camera, capsule_points, cell_surfaces
 from tests.perception.scene import RES, box_surface, carry_kin, carry_start
 
 # Faces off the voxel grid (never on a multiple of 2 cm), so every face's cells are unambiguous.

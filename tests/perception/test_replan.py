@@ -6,17 +6,17 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
+from urhil.controller.kinematics import CellKinematics, inv_transform, pose_error
+from urhil.controller.motion import JointLimits, JointTrajectory, carry_trajectory, check_trajectory
+from urhil.controller.motion.splice import SplicedTrajectory
+from urhil.controller.perception.distance import DistanceQuery
+from urhil.controller.perception.geometry import ArmGeometry, HeldObject
+from urhil.controller.perception.occupancy import MapSnapshot, OccupancyMap
+from urhil.controller.perception.replan import SAFETY, Plan, Replanner
+from urhil.controller.perception.synthetic import Box
+from urhil.models.cell import dual_cell
+from urhil.scenarios.tasks import standard_carry
 
-from controller.kinematics import CellKinematics, inv_transform, pose_error
-from controller.motion import JointLimits, JointTrajectory, carry_trajectory, check_trajectory
-from controller.motion.splice import SplicedTrajectory
-from controller.perception.distance import DistanceQuery
-from controller.perception.geometry import ArmGeometry, HeldObject
-from controller.perception.occupancy import MapSnapshot, OccupancyMap
-from controller.perception.replan import SAFETY, Plan, Replanner
-from controller.perception.synthetic import Box
-from models.cell import dual_cell
-from scenarios.tasks import standard_carry
 from tests.perception.scene import box_surface, capsule_box_brute
 
 DT = 0.002

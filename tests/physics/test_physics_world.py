@@ -7,12 +7,11 @@ import time
 
 import numpy as np
 import pytest
-
-from emulator.physics.world import CellPhysics
-from models.cell import dual_cell
-from models.kinematics import fk
-from models.mjcf import SceneObject
-from models.params import HOME_Q, get_params
+from urhil.emulator.physics.world import CellPhysics
+from urhil.models.cell import dual_cell
+from urhil.models.kinematics import fk
+from urhil.models.mjcf import SceneObject
+from urhil.models.params import HOME_Q, get_params
 
 HOME = np.array(HOME_Q)
 MODELS = ["ur10", "ur10e"]

@@ -8,10 +8,9 @@ from dataclasses import dataclass, field
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from emulator.arm.enums import RobotMode, RuntimeState, SafetyMode
-from emulator.arm.status import ArmStatus
-from emulator.protocols.dashboard import (
+from urhil.emulator.arm.enums import RobotMode, RuntimeState, SafetyMode
+from urhil.emulator.arm.status import ArmStatus
+from urhil.emulator.protocols.dashboard import (
     _COMMANDS,
     GREETING,
     MAX_LINE,
@@ -19,7 +18,7 @@ from emulator.protocols.dashboard import (
     DashboardSession,
     LoadResult,
 )
-from emulator.version import CB3_DEFAULT, E_SERIES_DEFAULT, SoftwareVersion
+from urhil.emulator.version import CB3_DEFAULT, E_SERIES_DEFAULT, SoftwareVersion
 
 # --------------------------------------------------------------------------- fake arm
 

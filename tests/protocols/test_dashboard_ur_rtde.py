@@ -7,11 +7,10 @@ import threading
 from collections.abc import Iterator
 
 import pytest
-
-from emulator.arm.enums import RobotMode
-from emulator.arm.status import ArmStatus
-from emulator.protocols.dashboard import DashboardSession
-from emulator.version import CB3_DEFAULT, E_SERIES_DEFAULT, SoftwareVersion
+from urhil.emulator.arm.enums import RobotMode
+from urhil.emulator.arm.status import ArmStatus
+from urhil.emulator.protocols.dashboard import DashboardSession
+from urhil.emulator.version import CB3_DEFAULT, E_SERIES_DEFAULT, SoftwareVersion
 
 try:
     from .test_dashboard import FakeBackend

@@ -13,10 +13,9 @@ from typing import Any
 import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
-
-from emulator.arm.enums import ControlMode, JointMode, ReportLevel, RobotMode, RuntimeState, SafetyMode
-from emulator.arm.status import ArmStatus, IOState
-from emulator.protocols.primary import (
+from urhil.emulator.arm.enums import ControlMode, JointMode, ReportLevel, RobotMode, RuntimeState, SafetyMode
+from urhil.emulator.arm.status import ArmStatus, IOState
+from urhil.emulator.protocols.primary import (
     RobotStateEncoder,
     encode_error_code,
     encode_key_message,
@@ -32,9 +31,9 @@ from emulator.protocols.primary import (
     encode_text_message,
     encode_version_message,
 )
-from emulator.version import CB3_DEFAULT, E_SERIES_DEFAULT, SoftwareVersion
-from models.kinhash import kinematics_hash
-from models.params import UR10, UR10E, RobotParams
+from urhil.emulator.version import CB3_DEFAULT, E_SERIES_DEFAULT, SoftwareVersion
+from urhil.models.kinhash import kinematics_hash
+from urhil.models.params import UR10, UR10E, RobotParams
 
 # Bounded so that float32 fields of the primary interface can hold them (as real values do).
 real = st.floats(-1e4, 1e4, allow_nan=False, allow_infinity=False)

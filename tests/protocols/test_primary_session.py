@@ -7,10 +7,9 @@ import struct
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from emulator.arm.status import ArmStatus
-from emulator.protocols.primary import MessageType, encode_version_message
-from emulator.protocols.primary_session import (
+from urhil.emulator.arm.status import ArmStatus
+from urhil.emulator.protocols.primary import MessageType, encode_version_message
+from urhil.emulator.protocols.primary_session import (
     CloseConnection,
     Event,
     InputRejected,
@@ -22,8 +21,8 @@ from emulator.protocols.primary_session import (
     State,
     controller_keyword,
 )
-from emulator.protocols.script_framing import Program
-from emulator.version import CB3_DEFAULT, E_SERIES_DEFAULT
+from urhil.emulator.protocols.script_framing import Program
+from urhil.emulator.version import CB3_DEFAULT, E_SERIES_DEFAULT
 
 
 def prog(event: Event) -> Program:

@@ -10,11 +10,10 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from test_primary_encoders import arm_statuses, distinct_status
-
-from emulator.arm.status import ArmStatus
-from emulator.protocols.primary_session import InputRejected, KeywordReceived, ScriptReceived
-from emulator.protocols.realtime import RealtimeEncoder, RealtimeSession, encode_realtime, realtime_size
-from emulator.version import CB3_DEFAULT, E_SERIES_DEFAULT, SoftwareVersion
+from urhil.emulator.arm.status import ArmStatus
+from urhil.emulator.protocols.primary_session import InputRejected, KeywordReceived, ScriptReceived
+from urhil.emulator.protocols.realtime import RealtimeEncoder, RealtimeSession, encode_realtime, realtime_size
+from urhil.emulator.version import CB3_DEFAULT, E_SERIES_DEFAULT, SoftwareVersion
 
 # Reference §7.3: byte offset -> (field, count), restated independently of the encoder.
 DOC_TABLE: list[tuple[int, str, int]] = [

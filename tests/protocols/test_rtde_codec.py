@@ -7,11 +7,10 @@ import struct
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from emulator.arm.status import ArmStatus
-from emulator.protocols import rtde
-from emulator.protocols.rtde_fields import RTDEFieldCatalogue
-from emulator.version import CB3_DEFAULT, E_SERIES_DEFAULT, SoftwareVersion
+from urhil.emulator.arm.status import ArmStatus
+from urhil.emulator.protocols import rtde
+from urhil.emulator.protocols.rtde_fields import RTDEFieldCatalogue
+from urhil.emulator.version import CB3_DEFAULT, E_SERIES_DEFAULT, SoftwareVersion
 
 # ----------------------------------------------------------------------------- independent mini codec
 

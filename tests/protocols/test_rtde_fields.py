@@ -5,17 +5,16 @@ from __future__ import annotations
 import struct
 
 import pytest
-
-from emulator.arm.enums import RobotMode, RuntimeState
-from emulator.arm.status import ArmStatus
-from emulator.protocols.rtde_fields import (
+from urhil.emulator.arm.enums import RobotMode, RuntimeState
+from urhil.emulator.arm.status import ArmStatus
+from urhil.emulator.protocols.rtde_fields import (
     INPUT_FIELDS,
     NOT_FOUND,
     OUTPUT_FIELDS,
     RTDEFieldCatalogue,
     frequency_divisor,
 )
-from emulator.version import CB3_DEFAULT, E_SERIES_DEFAULT, SoftwareVersion
+from urhil.emulator.version import CB3_DEFAULT, E_SERIES_DEFAULT, SoftwareVersion
 
 NEWEST = SoftwareVersion(5, 25, 0, 0)
 

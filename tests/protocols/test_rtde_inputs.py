@@ -7,9 +7,8 @@ import math
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-
-from emulator.arm.rtde_inputs import apply_inputs
-from emulator.arm.status import ArmStatus
+from urhil.emulator.arm.rtde_inputs import apply_inputs
+from urhil.emulator.arm.status import ArmStatus
 
 
 @given(st.integers(0, 2**18 - 1), st.integers(0, 255), st.integers(0, 255))

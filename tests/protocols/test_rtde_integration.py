@@ -17,13 +17,12 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 import pytest
-
-from emulator.arm.enums import RuntimeState
-from emulator.arm.rtde_inputs import apply_inputs
-from emulator.arm.status import ArmStatus
-from emulator.protocols.rtde import InputClaims, InputsReceived, RTDEServerSession
-from emulator.protocols.rtde_fields import RTDEFieldCatalogue
-from emulator.version import CB3_DEFAULT, E_SERIES_DEFAULT, SoftwareVersion
+from urhil.emulator.arm.enums import RuntimeState
+from urhil.emulator.arm.rtde_inputs import apply_inputs
+from urhil.emulator.arm.status import ArmStatus
+from urhil.emulator.protocols.rtde import InputClaims, InputsReceived, RTDEServerSession
+from urhil.emulator.protocols.rtde_fields import RTDEFieldCatalogue
+from urhil.emulator.version import CB3_DEFAULT, E_SERIES_DEFAULT, SoftwareVersion
 
 pytestmark = pytest.mark.integration
 

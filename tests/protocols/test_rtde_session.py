@@ -7,10 +7,9 @@ import struct
 import time
 
 import pytest
-
-from emulator.arm.rtde_inputs import apply_inputs
-from emulator.arm.status import ArmStatus
-from emulator.protocols.rtde import (
+from urhil.emulator.arm.rtde_inputs import apply_inputs
+from urhil.emulator.arm.status import ArmStatus
+from urhil.emulator.protocols.rtde import (
     CloseConnection,
     InputClaims,
     InputsReceived,
@@ -21,8 +20,8 @@ from emulator.protocols.rtde import (
     State,
     TextMessageReceived,
 )
-from emulator.protocols.rtde_fields import RTDEFieldCatalogue
-from emulator.version import CB3_DEFAULT, E_SERIES_DEFAULT, SoftwareVersion
+from urhil.emulator.protocols.rtde_fields import RTDEFieldCatalogue
+from urhil.emulator.version import CB3_DEFAULT, E_SERIES_DEFAULT, SoftwareVersion
 
 # ----------------------------------------------------------------------------- wire helpers (independent)
 

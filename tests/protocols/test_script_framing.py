@@ -6,8 +6,7 @@ import random
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from emulator.protocols.script_framing import Program, ScriptFramer
+from urhil.emulator.protocols.script_framing import Program, ScriptFramer
 
 
 def feed_all(chunks: list[bytes], framer: ScriptFramer | None = None) -> list[Program]:

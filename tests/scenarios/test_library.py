@@ -4,9 +4,8 @@ library's shape and the oracles' ability to fail on a record that breaks them.""
 from __future__ import annotations
 
 import pytest
-
-from scenarios.base import Scenario, Verdict, all_scenarios, get
-from scenarios.runner import format_report, run
+from urhil.scenarios.base import Scenario, Verdict, all_scenarios, get
+from urhil.scenarios.runner import format_report, run
 
 SCENARIOS = all_scenarios()
 FAMILIES = {"protective_stop", "robot_estop", "latency", "drop", "stall", "disconnect", "controller_restart",
@@ -42,8 +41,8 @@ def test_scenario(scenario: Scenario) -> None:
 
 def test_a_failing_oracle_fails_the_report(monkeypatch: pytest.MonkeyPatch) -> None:
     """The runner turns an oracle's failure (or its exception) into a failed report."""
-    from scenarios import runner
-    from scenarios.base import Oracle
+    from urhil.scenarios import runner
+    from urhil.scenarios.base import Oracle
 
     def boom(rec) -> Verdict:  # noqa: ANN001
         raise RuntimeError("no trace")
@@ -67,7 +66,8 @@ def test_a_failing_oracle_fails_the_report(monkeypatch: pytest.MonkeyPatch) -> N
 
 
 def test_cli_lists_the_library_and_exits_nonzero_on_a_failed_oracle(capsys, monkeypatch) -> None:  # noqa: ANN001
-    from scenarios import runner
+    from urhil.scenarios import runner
+
     from urhil.cli import main
 
     assert main(["scenario", "list"]) == 0
@@ -93,7 +93,7 @@ def test_holding_instead_of_following_breaks_the_grasp(monkeypatch: pytest.Monke
     """The protective stop scenarios' through-the-stop oracle fails when the healthy arm is simply
     held (it brakes on its own profile, the stopped arm on the safety system's): the follow is
     what keeps the grasp, and the regrasp comes back without it."""
-    from controller.dual import DualArmController
+    from urhil.controller.dual import DualArmController
 
     monkeypatch.setattr(DualArmController, "follow_stops", False)
     rep = run(get("protective_stop_left"), seed=1)

@@ -8,9 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from scenarios.base import get
-from scenarios.runner import evaluate, execute, obstacle_figures
+from urhil.scenarios.base import get
+from urhil.scenarios.runner import evaluate, execute, obstacle_figures
 
 pytestmark = pytest.mark.integration
 

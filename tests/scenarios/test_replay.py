@@ -6,9 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from scenarios.base import Scenario, get
-from scenarios.runner import evaluate, execute
+from urhil.scenarios.base import Scenario, get
+from urhil.scenarios.runner import evaluate, execute
 
 pytestmark = pytest.mark.integration
 

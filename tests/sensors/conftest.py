@@ -3,10 +3,10 @@ from __future__ import annotations
 import socket
 
 import pytest
+from urhil.controller.perception.cloud_codec import CloudDecoder
+from urhil.emulator import config
+from urhil.emulator.cell import Cell
 
-from controller.perception.cloud_codec import CloudDecoder
-from emulator import config
-from emulator.cell import Cell
 from urhil.pytest_plugin.process import SubnetLease
 
 

@@ -8,9 +8,8 @@ import threading
 import time
 
 import numpy as np
-
-from controller.perception.cloud_client import CloudClient
-from emulator.protocols.pointcloud import encode_cloud
+from urhil.controller.perception.cloud_client import CloudClient
+from urhil.emulator.protocols.pointcloud import encode_cloud
 
 
 def _frame(seq: int, n: int = 4) -> bytes:

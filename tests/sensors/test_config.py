@@ -6,8 +6,7 @@ import subprocess
 import sys
 
 import pytest
-
-from emulator import config
+from urhil.emulator import config
 
 
 def _load(tmp_path, text: str) -> config.CellConfig:

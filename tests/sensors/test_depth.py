@@ -5,12 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from emulator.arm.arm import HOME_Q
-from emulator.physics.world import CellPhysics
-from emulator.sensors.depth import DepthSensor, DepthSensorSpec, ray_directions
-from models.cell import dual_cell
-from models.mjcf import SceneObject
+from urhil.emulator.arm.arm import HOME_Q
+from urhil.emulator.physics.world import CellPhysics
+from urhil.emulator.sensors.depth import DepthSensor, DepthSensorSpec, ray_directions
+from urhil.models.cell import dual_cell
+from urhil.models.mjcf import SceneObject
 
 # A box floating in front of the arms, off the plate (which ends at y = 0.3): x in [-0.1, 0.1],
 # y in [0.6, 0.8], z in [0.05, 0.25]. The default sensor (0, 1.6, 2) looks at it from +y, above.
@@ -166,7 +165,7 @@ def test_the_default_sensor_frames_the_region_of_interest():
     """x in [-0.8, 0.8], y in [-0.6, 0.6], z in [0, 1.2] m: every corner inside the frustum."""
     from itertools import product
 
-    from models.kinematics import rpy_to_matrix
+    from urhil.models.kinematics import rpy_to_matrix
 
     s = DepthSensorSpec()
     corners = np.array(list(product((-0.8, 0.8), (-0.6, 0.6), (0.0, 1.2)))) - np.array(s.pos)

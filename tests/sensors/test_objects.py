@@ -7,16 +7,15 @@ import math
 
 import numpy as np
 import pytest
-
-from emulator import config
-from emulator.arm.arm import HOME_Q
-from emulator.cell import Cell
-from emulator.control_api import ControlServer
-from emulator.control_client import ControlClient, ControlError
-from emulator.physics import objects as om
-from emulator.physics.world import CellPhysics
-from models.cell import dual_cell
-from models.mjcf import SceneObject
+from urhil.emulator import config
+from urhil.emulator.arm.arm import HOME_Q
+from urhil.emulator.cell import Cell
+from urhil.emulator.control_api import ControlServer
+from urhil.emulator.control_client import ControlClient, ControlError
+from urhil.emulator.physics import objects as om
+from urhil.emulator.physics.world import CellPhysics
+from urhil.models.cell import dual_cell
+from urhil.models.mjcf import SceneObject
 
 IDENTITY = (1.0, 0.0, 0.0, 0.0)
 

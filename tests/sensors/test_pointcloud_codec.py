@@ -14,9 +14,8 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
-from controller.perception.cloud_codec import CloudDecoder, CloudFormatError
-from emulator.protocols.pointcloud import encode_cloud
+from urhil.controller.perception.cloud_codec import CloudDecoder, CloudFormatError
+from urhil.emulator.protocols.pointcloud import encode_cloud
 
 DOC = pathlib.Path(__file__).resolve().parents[2] / "docs" / "pointcloud.md"
 

@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
-
-from emulator import config
-from emulator.cell import Cell
-from models.mjcf import SceneObject
+from urhil.emulator import config
+from urhil.emulator.cell import Cell
+from urhil.models.mjcf import SceneObject
 
 
 def test_force_mode_presses_down_with_the_commanded_force():

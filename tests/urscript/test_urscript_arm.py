@@ -12,13 +12,12 @@ import time
 
 import numpy as np
 import pytest
-
-from emulator import config
-from emulator.arm.enums import RuntimeState
-from emulator.arm.messages import KeyMessage, RuntimeExceptionMessage, TextMessage
-from emulator.arm.script_host import install_interpreter
-from emulator.cell import Cell
-from models.kinematics import fk, matrix_to_pose, pose_to_matrix
+from urhil.emulator import config
+from urhil.emulator.arm.enums import RuntimeState
+from urhil.emulator.arm.messages import KeyMessage, RuntimeExceptionMessage, TextMessage
+from urhil.emulator.arm.script_host import install_interpreter
+from urhil.emulator.cell import Cell
+from urhil.models.kinematics import fk, matrix_to_pose, pose_to_matrix
 
 MODELS = {"3.15": "ur10", "5.15": "ur10e"}
 

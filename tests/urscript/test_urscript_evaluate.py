@@ -16,9 +16,8 @@ from typing import Any
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from emulator.urscript import ScriptRuntimeError, ast, parse, parse_expression
-from emulator.urscript.evaluate import (
+from urhil.emulator.urscript import ScriptRuntimeError, ast, parse, parse_expression
+from urhil.emulator.urscript.evaluate import (
     DictScope,
     compile_expr,
     evaluate,
@@ -27,7 +26,7 @@ from emulator.urscript.evaluate import (
     truth,
     values_equal,
 )
-from emulator.urscript.values import Matrix, Pose, copy_value, to_str, type_name, wrap_int
+from urhil.emulator.urscript.values import Matrix, Pose, copy_value, to_str, type_name, wrap_int
 
 # -- the reference: a tiny tree type and the semantics as documented in evaluate.py's table -------
 

@@ -5,13 +5,12 @@ from __future__ import annotations
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
-from emulator.arm.messages import RuntimeExceptionMessage, TextMessage
-from emulator.arm.program import Program
-from emulator.urscript.builtins import pure_builtins
-from emulator.urscript.compiler import builtin, collect_builtins
-from emulator.urscript.interpreter import TOO_MUCH_BEHIND, Interpreter
-from emulator.urscript.values import to_str
+from urhil.emulator.arm.messages import RuntimeExceptionMessage, TextMessage
+from urhil.emulator.arm.program import Program
+from urhil.emulator.urscript.builtins import pure_builtins
+from urhil.emulator.urscript.compiler import builtin, collect_builtins
+from urhil.emulator.urscript.interpreter import TOO_MUCH_BEHIND, Interpreter
+from urhil.emulator.urscript.values import to_str
 
 
 class FakeHost:

@@ -5,9 +5,8 @@ from __future__ import annotations
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from emulator.urscript import CompileError
-from emulator.urscript.lexer import KEYWORDS, tokenize
+from urhil.emulator.urscript import CompileError
+from urhil.emulator.urscript.lexer import KEYWORDS, tokenize
 
 
 def kinds(text: str) -> list[tuple[str, object]]:

@@ -7,8 +7,7 @@ import time
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from emulator.urscript import CompileError, ast, parse, parse_expression
+from urhil.emulator.urscript import CompileError, ast, parse, parse_expression
 
 
 def body(text: str) -> list[ast.Stmt]:

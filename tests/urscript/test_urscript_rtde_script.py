@@ -7,8 +7,7 @@ import time
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
-from emulator.urscript import CompileError, ast, parse
+from urhil.emulator.urscript import CompileError, ast, parse
 
 THREADS = {
     "stop_thread", "move_thread", "force_thread", "speed_thread", "servo_thread", "servoc_thread",

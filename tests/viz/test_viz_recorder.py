@@ -15,12 +15,11 @@ import pytest
 
 rr = pytest.importorskip("rerun")
 from rerun.chunk import RrdReader  # noqa: E402
-
-from emulator import config  # noqa: E402
-from emulator.arm.enums import SafetyMode  # noqa: E402
-from emulator.cell import Cell  # noqa: E402
-from emulator.viz import CellRecorder  # noqa: E402
-from models.mjcf import SceneObject  # noqa: E402
+from urhil.emulator import config  # noqa: E402
+from urhil.emulator.arm.enums import SafetyMode  # noqa: E402
+from urhil.emulator.cell import Cell  # noqa: E402
+from urhil.emulator.viz import CellRecorder  # noqa: E402
+from urhil.models.mjcf import SceneObject  # noqa: E402
 
 TARGET = [0.4, -1.3, 1.4, -1.7, -1.4, 0.3]
 JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint",

@@ -21,7 +21,7 @@ from typing import Any
 import pytest
 import yaml
 
-from emulator.control_client import ControlClient, ControlError
+from urhil.emulator.control_client import ControlClient, ControlError
 from urhil.pytest_plugin.process import EmulatorProcess, SubnetLease, start
 
 ARM_NAMES = ("left", "right")

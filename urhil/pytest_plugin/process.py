@@ -12,7 +12,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 
-from emulator.control_client import ControlClient
+from urhil.emulator.control_client import ControlClient
 
 
 class SubnetLease:
