@@ -102,7 +102,7 @@ def objects_cost(n: int) -> None:
 
 
 def realtime(seconds: float) -> None:
-    from urhil.pytest_plugin.process import SubnetLease, start
+    from urhil.emulator.process import SubnetLease, start
 
     print(f"4. real-time ur10e cell in its own process, {seconds:g} s each")
     for extra in ([], ["--depth-sensor"], ["--depth-sensor", "--depth-resolution", "320x240"]):

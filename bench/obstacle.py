@@ -71,8 +71,7 @@ def timed(f, n: int) -> list[float]:  # noqa: ANN001
 def scenarios(n: int, clock: str | None) -> None:
     import logging
 
-    from urhil.scenarios.base import get
-    from urhil.scenarios.library import HELD_R
+    from urhil.scenarios.library import HELD_R, get
     from urhil.scenarios.runner import evaluate, execute
     from urhil.scenarios.scene_oracles import clearances
 

@@ -21,7 +21,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from urhil.scenarios.base import all_scenarios, get  # noqa: E402
+from urhil.scenarios.library import all_scenarios, get  # noqa: E402
 from urhil.scenarios.runner import evaluate, execute  # noqa: E402
 
 

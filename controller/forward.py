@@ -32,7 +32,7 @@ import random
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -40,10 +40,13 @@ from urhil.controller.driver import ArmDriver, DriverError, ReverseError, RtdeEr
 from urhil.controller.driver.arm import PHASE_ARMED, PHASE_DONE, PHASE_RUNNING
 from urhil.controller.hal.base import HalError
 from urhil.controller.motion import JointLimits, JointTrajectory, LimitViolation, check_trajectory
+from urhil.controller.results import Command, RunResult
 from urhil.controller.supervisor import Fault
 
 if TYPE_CHECKING:
-    from urhil.controller.dual import DualArmController, RunResult
+    from urhil.controller.hal.base import ArmBackend
+    from urhil.controller.state import StateSync
+    from urhil.controller.supervisor import Supervisor
 
 Array = NDArray[np.float64]
 
@@ -65,6 +68,27 @@ TRANSITIONS: dict[tuple[str, str], str] = {
     ("RUNNING", "timeout"): "FAULT",
     ("RUNNING", "fault"): "FAULT",
 }
+
+
+class Controller(Protocol):
+    """What a forwarded run uses of the dual-arm controller (controller.dual.Controller)."""
+
+    backends: list[ArmBackend]
+    names: list[str]
+    sync: StateSync
+    supervisor: Supervisor | None
+    limits: JointLimits
+    lockstep: bool
+    record: bool
+    commands: list[Command]
+    on_cycle: Callable[[int, float], None] | None
+    forward_tol: float | None
+
+    @property
+    def period(self) -> float: ...
+
+    def q(self) -> NDArray[np.float64]: ...
+
 
 
 # ------------------------------------------------------------------------------------- waypoints
@@ -208,7 +232,7 @@ class _PhaseWatch:
             d.rtde.on_package = prev
 
 
-def drivers_of(ctrl: DualArmController) -> list[ArmDriver]:
+def drivers_of(ctrl: Controller) -> list[ArmDriver]:
     out = []
     for b in ctrl.backends:
         d = getattr(b, "driver", None)
@@ -219,7 +243,7 @@ def drivers_of(ctrl: DualArmController) -> list[ArmDriver]:
     return out
 
 
-def run_forward(ctrl: DualArmController, traj: JointTrajectory) -> RunResult:
+def run_forward(ctrl: Controller, traj: JointTrajectory) -> RunResult:
     """Forward ``traj`` (12 joints) to both arms, start them together, supervise until done."""
     if not isinstance(traj, JointTrajectory):
         raise HalError(f"execution forward takes a JointTrajectory, not {type(traj).__name__}")
@@ -231,9 +255,7 @@ def run_forward(ctrl: DualArmController, traj: JointTrajectory) -> RunResult:
 
 
 class _ForwardRun:
-    def __init__(self, ctrl: DualArmController, traj: JointTrajectory, drivers: list[ArmDriver]) -> None:
-        from urhil.controller.dual import RunResult
-
+    def __init__(self, ctrl: Controller, traj: JointTrajectory, drivers: list[ArmDriver]) -> None:
         self.ctrl, self.traj, self.drivers = ctrl, traj, drivers
         assert ctrl.supervisor is not None
         self.sup, self.sync, self.dt = ctrl.supervisor, ctrl.sync, ctrl.period
@@ -261,8 +283,6 @@ class _ForwardRun:
         except LimitViolation as e:
             return self._stop(self._fault(0, "command", str(e)))
         if ctrl.record:
-            from urhil.controller.dual import Command
-
             for i in range(2):
                 sl = slice(6 * i, 6 * i + 6)
                 ctrl.commands.extend(Command(i, float(t), q[sl].copy(), qd[sl].copy())

@@ -30,11 +30,12 @@ import queue
 import threading
 import time
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from urhil.emulator.arm.arm import EmulatedArm
 from urhil.emulator.arm.script_host import install_interpreter
+from urhil.emulator.capture.cell_capture import CellCapture
 from urhil.emulator.clock import LockstepClock, RealTimeClock, VirtualClock
 from urhil.emulator.config import CellConfig
 from urhil.emulator.faults import FaultManager
@@ -45,9 +46,6 @@ from urhil.emulator.transport.tcp import Reactor
 from urhil.models.cell import ArmMount, CellDescription
 from urhil.models.mjcf import SceneObject
 from urhil.models.params import get_params
-
-if TYPE_CHECKING:
-    from urhil.emulator.capture.cell_capture import CellCapture
 
 log = logging.getLogger(__name__)
 
@@ -414,8 +412,6 @@ class Cell:
         """Traffic capture of this cell (off until ``capture.start()``)."""
         c = self.__dict__.get("_capture")
         if c is None:
-            from urhil.emulator.capture.cell_capture import CellCapture
-
             c = self.__dict__["_capture"] = CellCapture(self)
         return c
 

@@ -34,17 +34,9 @@ from urhil.emulator.physics.objects import object_from_dict
 from urhil.emulator.sensors.depth import DEFAULT_PORT, DepthSensorSpec
 from urhil.emulator.version import CB3_DEFAULT, E_SERIES_DEFAULT, SoftwareVersion
 from urhil.models.mjcf import PLATE_BODY, SCENE_BODY, TABLE_BODY
+from urhil.models.ports import PORTS
 
-STANDARD_PORTS = {
-    "dashboard": 29999,
-    "primary": 30001,
-    "secondary": 30002,
-    "realtime": 30003,
-    "rtde": 30004,
-    "primary_ro": 30011,
-    "secondary_ro": 30012,
-    "realtime_ro": 30013,
-}
+STANDARD_PORTS = PORTS  # a cell's arms use these, offset per arm when they share one address
 MODELS = ("ur10", "ur10e")
 
 

@@ -4,17 +4,19 @@ Faults are added once the carry has run ``trigger`` seconds of trajectory time (
 the cell is held, starting ``at`` a cell time fixed by that cycle; real time: from a thread, so
 the HTTP call never blocks the control loop); ``after``/``duration``/``repeat`` in a spec count
 from that moment on the cell's clock. An oracle is a function of the run record
-(``scenarios.runner.RunRecord``) returning a ``Verdict``: passed or not, and the figure it saw.
+(``RunRecord``) returning a ``Verdict``: passed or not, and the figure it saw.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
-if TYPE_CHECKING:
-    from urhil.scenarios.runner import RunRecord
+import numpy as np
+from urhil.controller.dual import CarryResult, DualArmController, RunResult
+from urhil.controller.supervisor import Fault
+from urhil.scenarios.tasks import CarryTask
 
 
 @dataclass
@@ -53,26 +55,61 @@ class Scenario:
     obstacles: dict[str, Any] | None = None  # the controller's obstacles section (controller.config)
 
 
-REGISTRY: dict[str, Scenario] = {}
+@dataclass
+class RunRecord:
+    """Everything the oracles look at, gathered before the emulator stops."""
 
+    scenario: Scenario
+    seed: int
+    c: DualArmController
+    task: CarryTask
+    clock: str = "lockstep"
+    result: CarryResult | None = None
+    runs: list[RunResult] = field(default_factory=list)  # the task's runs (carry and regrasp)
+    error: str | None = None  # exception out of the task (e.g. a recovery that failed)
+    injected_at: float | None = None  # host time (perf_counter) the faults were added
+    injected_ids: list[str] = field(default_factory=list)
+    faults: list[Fault] = field(default_factory=list)  # supervisor faults during the task
+    states: dict[str, list[tuple[int, float, float]]] = field(default_factory=dict)  # (seq, t_ctrl, t_host)
+    messages: dict[str, list[Any]] = field(default_factory=dict)  # primary robot messages per arm
+    fault_log: list[dict] = field(default_factory=list)
+    traces: dict[str, list[tuple[float, list[float]]]] = field(default_factory=dict)
+    trace_cycles: dict[str, list[int]] = field(default_factory=dict)  # the cell cycle of every trace entry
+    commands_from: int = 0  # index of the task's first command in c.commands
+    t_task_start: float = 0.0  # host time the task started
+    t_task_end: float = 0.0
+    run_starts: list[float] = field(default_factory=list)  # host time of each run's first cycle
+    run_starts_ctrl: list[float] = field(default_factory=list)  # left controller time of each run's first cycle
+    injected_ctrl: float | None = None  # left controller time of the trigger cycle
+    final_q: np.ndarray | None = None
+    # Scene pushes sent: (push spec, controller time bounds of the cell cycle that started the
+    # motion: equal in lockstep; real time: the loop's clock before the request and after the answer).
+    pushes: list[tuple[dict, float, float]] = field(default_factory=list)
+    obstacle_stats: dict[str, Any] = field(default_factory=dict)  # the monitor's and the feed's counts
 
-def register(s: Scenario) -> Scenario:
-    if s.name in REGISTRY:
-        raise ValueError(f"scenario {s.name!r} registered twice")
-    REGISTRY[s.name] = s
-    return s
+    @property
+    def control(self) -> RunRecord:  # relative_errors reads ``emu.control.trace``
+        return self
 
+    def trace(self, arm: str, since: float = 0.0, cycles: bool = False, cycle_from: int = 0) -> list[tuple]:
+        return [(t, q, k) if cycles else (t, q)
+                for (t, q), k in zip(self.traces[arm], self.trace_cycles[arm], strict=True)
+                if t >= since and k >= cycle_from]
 
-def get(name: str) -> Scenario:
-    import urhil.scenarios.library  # noqa: F401 - fills the registry
+    @property
+    def commands(self) -> list:
+        return self.c.commands[self.commands_from:]
 
-    try:
-        return REGISTRY[name]
-    except KeyError:
-        raise KeyError(f"no scenario {name!r}; one of {', '.join(sorted(REGISTRY))}") from None
+    @property
+    def completed(self) -> bool:
+        return self.result is not None and self.result.completed
 
+    @property
+    def lockstep(self) -> bool:
+        return self.clock == "lockstep"
 
-def all_scenarios() -> list[Scenario]:
-    import urhil.scenarios.library  # noqa: F401
-
-    return list(REGISTRY.values())
+    def news_ctrl(self, f: Fault) -> float:
+        """Controller time of a fault's news (lockstep: a state's time, or the loop's clock)."""
+        if f.news_seq:
+            return f.news_tctrl
+        return self.c.sync.clocks[0].to_ctrl(f.news_at)

@@ -11,7 +11,28 @@ from __future__ import annotations
 
 from urhil.scenarios import oracles as o
 from urhil.scenarios import scene_oracles as so
-from urhil.scenarios.base import Scenario, register
+from urhil.scenarios.base import Scenario
+
+REGISTRY: dict[str, Scenario] = {}
+
+
+def register(s: Scenario) -> Scenario:
+    if s.name in REGISTRY:
+        raise ValueError(f"scenario {s.name!r} registered twice")
+    REGISTRY[s.name] = s
+    return s
+
+
+def get(name: str) -> Scenario:
+    try:
+        return REGISTRY[name]
+    except KeyError:
+        raise KeyError(f"no scenario {name!r}; one of {', '.join(sorted(REGISTRY))}") from None
+
+
+def all_scenarios() -> list[Scenario]:
+    return list(REGISTRY.values())
+
 
 CMD_SOCKET = "socket:urhil_cmd"  # the robot program's command socket (controller/driver/urhil_control.script)
 STOP_MS = 600.0  # both arms at rest this soon after the news (noisy shared machine: loose)

@@ -18,19 +18,18 @@ import logging
 import threading
 import time
 import traceback
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from urhil.controller.dual import CarryResult, DualArmController, RunResult
+from urhil.controller.dual import DualArmController
 from urhil.controller.hal import HalError, make_backend
 from urhil.controller.kinematics import CellKinematics
-from urhil.controller.supervisor import Fault, RecoveryError
+from urhil.controller.supervisor import RecoveryError
+from urhil.emulator.process import EmulatorProcess, SubnetLease, start
 from urhil.models.cell import dual_cell
-from urhil.scenarios.base import Scenario, get
-from urhil.scenarios.tasks import CarryTask, collision_goal, standard_carry
-
-from urhil.pytest_plugin.process import EmulatorProcess, SubnetLease, start
+from urhil.scenarios.base import RunRecord, Scenario
+from urhil.scenarios.library import get
+from urhil.scenarios.tasks import collision_goal, standard_carry
 
 log = logging.getLogger(__name__)
 ARMS = ("left", "right")
@@ -38,66 +37,6 @@ LOCKSTEP_START = 63.0  # s controller time of the first run (lockstep): setup en
 LOCKSTEP_STALL = 30.0  # s of wall time an obstacle cell waits for the controller's answer (default 2;
 # not for the other scenarios: a restarted arm's lockstep client is given up on after the default)
 INJECT_LEAD = 0.04  # s of cell time from the trigger cycle to the injection (lockstep, >= 2 cycles)
-
-
-@dataclass
-class RunRecord:
-    """Everything the oracles look at, gathered before the emulator stops."""
-
-    scenario: Scenario
-    seed: int
-    c: DualArmController
-    task: CarryTask
-    clock: str = "lockstep"
-    result: CarryResult | None = None
-    runs: list[RunResult] = field(default_factory=list)  # the task's runs (carry and regrasp)
-    error: str | None = None  # exception out of the task (e.g. a recovery that failed)
-    injected_at: float | None = None  # host time (perf_counter) the faults were added
-    injected_ids: list[str] = field(default_factory=list)
-    faults: list[Fault] = field(default_factory=list)  # supervisor faults during the task
-    states: dict[str, list[tuple[int, float, float]]] = field(default_factory=dict)  # (seq, t_ctrl, t_host)
-    messages: dict[str, list[Any]] = field(default_factory=dict)  # primary robot messages per arm
-    fault_log: list[dict] = field(default_factory=list)
-    traces: dict[str, list[tuple[float, list[float]]]] = field(default_factory=dict)
-    trace_cycles: dict[str, list[int]] = field(default_factory=dict)  # the cell cycle of every trace entry
-    commands_from: int = 0  # index of the task's first command in c.commands
-    t_task_start: float = 0.0  # host time the task started
-    t_task_end: float = 0.0
-    run_starts: list[float] = field(default_factory=list)  # host time of each run's first cycle
-    run_starts_ctrl: list[float] = field(default_factory=list)  # left controller time of each run's first cycle
-    injected_ctrl: float | None = None  # left controller time of the trigger cycle
-    final_q: np.ndarray | None = None
-    # Scene pushes sent: (push spec, controller time bounds of the cell cycle that started the
-    # motion: equal in lockstep; real time: the loop's clock before the request and after the answer).
-    pushes: list[tuple[dict, float, float]] = field(default_factory=list)
-    obstacle_stats: dict[str, Any] = field(default_factory=dict)  # the monitor's and the feed's counts
-
-    @property
-    def control(self) -> RunRecord:  # relative_errors reads ``emu.control.trace``
-        return self
-
-    def trace(self, arm: str, since: float = 0.0, cycles: bool = False, cycle_from: int = 0) -> list[tuple]:
-        return [(t, q, k) if cycles else (t, q)
-                for (t, q), k in zip(self.traces[arm], self.trace_cycles[arm], strict=True)
-                if t >= since and k >= cycle_from]
-
-    @property
-    def commands(self) -> list:
-        return self.c.commands[self.commands_from:]
-
-    @property
-    def completed(self) -> bool:
-        return self.result is not None and self.result.completed
-
-    @property
-    def lockstep(self) -> bool:
-        return self.clock == "lockstep"
-
-    def news_ctrl(self, f: Fault) -> float:
-        """Controller time of a fault's news (lockstep: a state's time, or the loop's clock)."""
-        if f.news_seq:
-            return f.news_tctrl
-        return self.c.sync.clocks[0].to_ctrl(f.news_at)
 
 
 def _obstacle_parts(sc: Scenario, lease: SubnetLease, clock: str) -> dict[str, Any]:

@@ -1,7 +1,7 @@
 """Controller tasks of the scenarios and figures on the emulator's physics trace.
 
-``standard_carry``: both TCPs 0.4 m apart in front of the bases, tool z axes facing, the left
-goes +y with the right at a fixed relative pose. ``relative_errors``: the physics' relative pose
+``standard_carry`` (urhil.controller.tasks): both TCPs 0.4 m apart in front of the bases, tool z
+axes facing, the left goes +y with the right at a fixed relative pose. ``relative_errors``: the physics' relative pose
 against the planned one, both arms at the same controller time. ``collision_goal``: a joint
 goal that drives the right arm into the left.
 """
@@ -9,39 +9,12 @@ goal that drives the right arm into the left.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 from urhil.controller.kinematics import CellKinematics, inv_transform, matrix_to_rotvec
-from urhil.models.kinematics import rpy_to_matrix
+from urhil.controller.tasks import CarryTask, pose, standard_carry
 
 REST_SPEED = 2e-3  # rad/s, every joint: at rest
-
-
-def pose(xyz: tuple[float, float, float], rot: np.ndarray) -> np.ndarray:
-    t = np.eye(4)
-    t[:3, :3] = rot
-    t[:3, 3] = xyz
-    return t
-
-
-@dataclass
-class CarryTask:
-    q_start: np.ndarray  # 12 joints at the carry's start
-    rel: np.ndarray  # right TCP in the left TCP frame
-    goal: np.ndarray  # left TCP goal (world)
-
-
-def standard_carry(kin: CellKinematics, length: float = 0.3) -> CarryTask:
-    """Both TCPs 0.4 m apart in front of the bases, tool z axes facing; the left goes +y."""
-    t_l = pose((-0.2, -0.45, 0.45), rpy_to_matrix(0.0, math.pi / 2, 0.0))
-    t_r = pose((0.2, -0.45, 0.45), rpy_to_matrix(0.0, -math.pi / 2, 0.0))
-    ql = kin.ik("left", t_l, np.array([2.34, -1.44, -2.0, -2.84, -2.37, -1.57]))
-    qr = kin.ik("right", t_r, np.array([-2.324, -1.692, 2.086, -0.393, 2.388, 1.571]))  # elbow above the table
-    assert ql is not None and qr is not None
-    goal = t_l.copy()
-    goal[1, 3] += length
-    return CarryTask(np.concatenate([ql, qr]), inv_transform(t_l) @ t_r, goal)
 
 
 def paired_trace(emu, t_from: float, t_to: float = math.inf) -> list[tuple[float, list[float], list[float]]]:  # noqa: ANN001

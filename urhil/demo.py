@@ -25,6 +25,7 @@ import numpy as np
 from urhil.controller.dual import DualArmController
 from urhil.controller.hal import make_backend
 from urhil.controller.kinematics import CellKinematics, inv_transform, matrix_to_rotvec
+from urhil.controller.tasks import standard_carry
 from urhil.emulator.control_client import ControlClient
 from urhil.models.cell import dual_cell
 
@@ -75,8 +76,6 @@ def _rel_errors(ctl: ControlClient, kin: CellKinematics, rel: np.ndarray, spans)
 
 
 def main(model: str = "ur10e") -> int:
-    from urhil.controller.cli import carry_task
-
     n, lock = _subnet()
     base = 20000 + 16 * (n % 600)
     proc, eps, ctl = _start_emulator(model, [f"127.0.{n}.2", f"127.0.{n}.3"])
@@ -89,7 +88,8 @@ def main(model: str = "ur10e") -> int:
         c.connect()
         print(f"  connected (dashboard, primary, RTDE at {1 / c.period:.0f} Hz, robot programs linked) "
               f"in {time.perf_counter() - t:.2f} s")
-        q0, rel, goal = carry_task(kin)
+        task = standard_carry(kin)
+        q0, rel, goal = task.q_start, task.rel, task.goal
         runs = c.move_to(q0)
         print(f"  joint move to the carry start: done ({sum(x.cycles for x in runs)} cycles, "
               f"{len(runs) - 1} recoveries)")

@@ -10,16 +10,16 @@ files are written on the caller's.
 from __future__ import annotations
 
 import socket
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from concurrent.futures import Future
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 from urhil.emulator.capture.pcap import write_capture
 from urhil.emulator.capture.recorder import DEFAULT_LIMIT, DEFAULT_PIN, ArmLog, Tap
 
 if TYPE_CHECKING:
-    from urhil.emulator.cell import Cell
-    from urhil.emulator.transport.tcp import Connection
+    from urhil.emulator.transport.tcp import Connection, Reactor
 
 CALL_TIMEOUT = 10.0
 
@@ -32,8 +32,21 @@ def _addr(a: Any) -> tuple[str, int]:
     return (str(a[0]), int(a[1])) if isinstance(a, tuple) and len(a) >= 2 else ("127.0.0.1", 0)
 
 
+class CapturedCell(Protocol):
+    """What the capture needs of a cell (``emulator.cell.Cell``): its arms, its reactor's
+    connections, and a way to run a function on the cell's thread."""
+
+    arms: Mapping[str, Any]
+    reactor: Reactor
+
+    @property
+    def alive(self) -> bool: ...
+
+    def call(self, fn: Callable[[], Any]) -> Future: ...
+
+
 class CellCapture:
-    def __init__(self, cell: Cell) -> None:
+    def __init__(self, cell: CapturedCell) -> None:
         self.cell = cell
         self.logs: dict[str, ArmLog] = {}
         self.enabled = False

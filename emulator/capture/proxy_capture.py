@@ -13,14 +13,24 @@ cell. Logs are touched on the proxy's thread only (``proxy.call``).
 from __future__ import annotations
 
 import socket
+from collections.abc import Callable, Iterable
+from concurrent.futures import Future
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 from urhil.emulator.capture.pcap import write_capture
 from urhil.emulator.capture.recorder import DEFAULT_LIMIT, DEFAULT_PIN, ArmLog, Tap
 
-if TYPE_CHECKING:
-    from urhil.emulator.faults.proxy import FaultProxy
+
+class CapturedProxy(Protocol):
+    """What the capture needs of a proxy (``emulator.faults.proxy.FaultProxy``): the arm's name,
+    its fault manager's clock, its relays, and a way to run a function on the proxy's thread."""
+
+    arm_name: str
+    faults: Any
+    relays: Iterable[Any]
+
+    def call(self, fn: Callable[[], Any]) -> Future: ...
 
 CALL_TIMEOUT = 10.0
 
@@ -34,7 +44,7 @@ def _addr(fn: Any) -> tuple[str, int]:
 
 
 class ProxyCapture:
-    def __init__(self, proxy: FaultProxy) -> None:
+    def __init__(self, proxy: CapturedProxy) -> None:
         self.proxy = proxy
         self.log: ArmLog | None = None
         self.enabled = False

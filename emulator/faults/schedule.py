@@ -36,7 +36,7 @@ import enum
 import math
 from typing import Any
 
-from urhil.emulator.faults.spec import ALIASES, CHANNELS
+from urhil.models.ports import ALIASES, CHANNELS
 
 
 class S(enum.Enum):

@@ -23,10 +23,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-CHANNELS = ("dashboard", "primary", "secondary", "realtime", "rtde", "primary_ro", "secondary_ro",
-            "realtime_ro")
-ALIASES = {"real-time": "realtime", "realtime-ro": "realtime_ro", "primary-ro": "primary_ro",
-           "secondary-ro": "secondary_ro", "real_time": "realtime"}
+from urhil.models.ports import ALIASES, CHANNELS
+
 DIRECTIONS = ("to_arm", "from_arm", "both")
 
 COMMON = {"kind", "arm", "channel", "direction", "types", "framing", "at", "after", "duration",

@@ -26,8 +26,7 @@ from urhil.controller.driver.reverse_codec import (
     encode_trajectory_start,
 )
 from urhil.controller.driver.robot_program import ProgramConfig, render
-
-from urhil.pytest_plugin.process import free_ports
+from urhil.emulator.process import free_ports
 
 joint = st.floats(min_value=-2000.0, max_value=2000.0, allow_nan=False)
 six = st.lists(joint, min_size=6, max_size=6)

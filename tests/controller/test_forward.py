@@ -21,8 +21,8 @@ from urhil.controller.motion import (
     require_fraction,
     tcp_speed_cap,
 )
+from urhil.controller.tasks import standard_carry
 from urhil.models.cell import dual_cell
-from urhil.scenarios.tasks import standard_carry
 
 ARMS = [{"host": "127.0.0.2"}, {"host": "127.0.0.3"}]
 

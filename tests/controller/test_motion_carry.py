@@ -19,9 +19,9 @@ from urhil.controller.motion import (
     stop_along_path,
     tcp_speed_cap,
 )
+from urhil.controller.tasks import pose
 from urhil.models.cell import dual_cell
 from urhil.models.kinematics import rpy_to_matrix
-from urhil.scenarios.tasks import pose
 
 DT = 0.002
 V_TCP = 0.25

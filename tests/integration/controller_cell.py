@@ -12,8 +12,9 @@ from urhil.controller.dual import DualArmController
 from urhil.controller.hal import make_backend
 from urhil.controller.kinematics import CellKinematics
 from urhil.controller.motion import check
+from urhil.controller.tasks import CarryTask, pose, standard_carry  # noqa: F401 - re-exported
 from urhil.models.cell import dual_cell
-from urhil.scenarios.tasks import CarryTask, pose, relative_errors, standard_carry  # noqa: F401 - re-exported
+from urhil.scenarios.tasks import relative_errors  # noqa: F401 - re-exported
 
 MODELS = ["ur10e", "ur10"]
 

@@ -6,7 +6,7 @@ import io
 
 from urhil.emulator.control_client import ControlClient
 
-from urhil.console import Console
+from urhil.cli.console import Console
 
 
 def test_console_injects_lists_and_clears_faults_and_shows_status(start_emulator):

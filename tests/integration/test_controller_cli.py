@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from urhil.controller.cli import HOME
 
 from tests.integration.controller_cell import free_port_base
+from urhil.cli.control import HOME
 
 
 def cell_file(tmp_path: Path, emu, backend: str = "own") -> Path:  # noqa: ANN001

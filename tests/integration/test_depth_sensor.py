@@ -65,7 +65,7 @@ def test_clouds_from_an_emulator_process_follow_the_objects(start_emulator):
 
 
 def test_a_cell_file_with_a_conveyor_and_a_sensor(start_emulator, tmp_path):
-    from urhil.pytest_plugin.process import SubnetLease
+    from urhil.emulator.process import SubnetLease
 
     lease = SubnetLease.acquire()
     try:

@@ -24,8 +24,7 @@ from urhil.controller.driver import (
     start_synchronised,
 )
 from urhil.controller.driver.primary_codec import KeyMessage, TextMessage
-
-from urhil.pytest_plugin.process import free_ports
+from urhil.emulator.process import free_ports
 
 
 def cell(start_emulator, model: str = "ur10e", boot: str = "running"):  # noqa: ANN001, ANN201

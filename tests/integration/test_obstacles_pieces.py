@@ -24,9 +24,9 @@ from urhil.controller.perception.hooks import LoopHooks, stop_on_path
 from urhil.controller.perception.monitor import MonitorConfig, ObstacleMonitor
 from urhil.controller.perception.replan import Plan
 from urhil.controller.perception.synthetic import Box
+from urhil.controller.tasks import standard_carry
 from urhil.emulator.protocols.pointcloud import encode_cloud
 from urhil.models.cell import dual_cell
-from urhil.scenarios.tasks import standard_carry
 
 from tests.perception.scene import box_surface
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 from urhil.controller.kinematics import CellKinematics
 from urhil.controller.perception.synthetic import Box
+from urhil.controller.tasks import standard_carry
 from urhil.models.cell import dual_cell
-from urhil.scenarios.tasks import standard_carry
 
 RES = 0.02
 

@@ -16,8 +16,8 @@ from urhil.controller.perception.geometry import ArmGeometry, HeldObject
 from urhil.controller.perception.monitor import MonitorConfig, ObstacleMonitor
 from urhil.controller.perception.replan import SAFETY, Plan
 from urhil.controller.perception.synthetic import Box, capsule_points
+from urhil.controller.tasks import standard_carry
 from urhil.models.cell import dual_cell
-from urhil.scenarios.tasks import standard_carry
 
 from tests.perception.scene import box_surface, capsule_box_brute
 

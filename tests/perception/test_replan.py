@@ -14,8 +14,8 @@ from urhil.controller.perception.geometry import ArmGeometry, HeldObject
 from urhil.controller.perception.occupancy import MapSnapshot, OccupancyMap
 from urhil.controller.perception.replan import SAFETY, Plan, Replanner
 from urhil.controller.perception.synthetic import Box
+from urhil.controller.tasks import standard_carry
 from urhil.models.cell import dual_cell
-from urhil.scenarios.tasks import standard_carry
 
 from tests.perception.scene import box_surface, capsule_box_brute
 

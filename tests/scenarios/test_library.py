@@ -4,7 +4,8 @@ library's shape and the oracles' ability to fail on a record that breaks them.""
 from __future__ import annotations
 
 import pytest
-from urhil.scenarios.base import Scenario, Verdict, all_scenarios, get
+from urhil.scenarios.base import Scenario, Verdict
+from urhil.scenarios.library import all_scenarios, get
 from urhil.scenarios.runner import format_report, run
 
 SCENARIOS = all_scenarios()

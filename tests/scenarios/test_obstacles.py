@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from urhil.scenarios.base import get
+from urhil.scenarios.library import get
 from urhil.scenarios.runner import evaluate, execute, obstacle_figures
 
 pytestmark = pytest.mark.integration

@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from urhil.scenarios.base import Scenario, get
+from urhil.scenarios.base import Scenario
+from urhil.scenarios.library import get
 from urhil.scenarios.runner import evaluate, execute
 
 pytestmark = pytest.mark.integration

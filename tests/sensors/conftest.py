@@ -6,8 +6,7 @@ import pytest
 from urhil.controller.perception.cloud_codec import CloudDecoder
 from urhil.emulator import config
 from urhil.emulator.cell import Cell
-
-from urhil.pytest_plugin.process import SubnetLease
+from urhil.emulator.process import SubnetLease
 
 
 @pytest.fixture

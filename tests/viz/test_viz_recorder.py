@@ -232,7 +232,7 @@ def test_rerun_cli_verifies_the_file(recorded, tmp_path):
 
 
 def test_emulate_record_writes_the_file_on_ctrl_c(tmp_path):
-    from urhil.pytest_plugin.process import SubnetLease, start
+    from urhil.emulator.process import SubnetLease, start
 
     path = tmp_path / "emulate.rrd"
     lease = SubnetLease.acquire()

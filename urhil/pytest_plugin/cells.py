@@ -22,7 +22,7 @@ import pytest
 import yaml
 
 from urhil.emulator.control_client import ControlClient, ControlError
-from urhil.pytest_plugin.process import EmulatorProcess, SubnetLease, start
+from urhil.emulator.process import EmulatorProcess, SubnetLease, start
 
 ARM_NAMES = ("left", "right")
 BASES = {"left": [-0.5, 0.0, 0.0], "right": [0.5, 0.0, 0.0]}

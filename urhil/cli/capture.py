@@ -1,24 +1,16 @@
-"""``urhil capture ...`` and the ``--capture`` option of ``urhil emulate``.
+"""``urhil capture ...`` (``urhil emulate --capture DIR`` keeps the traffic: urhil.emulator.main).
 
     urhil capture decode FILE.pcap [--json] [--full] [--channel rtde --channel dashboard ...]
                          [--reverse auto|urcl|urhil] [--port 50010=urcl.reverse ...]
     urhil capture dump DIR [--control http://127.0.0.1:8474]     ask a running cell to dump
-    urhil emulate --capture DIR [--capture-size MB]    log traffic; write DIR/<arm>.pcap on exit,
-                                                       on SIGUSR1 and on POST /capture/dump
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import logging
-import signal
 import sys
-import threading
-from collections.abc import Callable
 from typing import Any
-
-log = logging.getLogger(__name__)
 
 
 def _port_map(items: list[str]) -> dict[int, str]:
@@ -96,35 +88,3 @@ def register(subparsers: Any) -> None:
     dump.add_argument("dir")
     dump.add_argument("--control", default="http://127.0.0.1:8474")
     dump.set_defaults(func=_dump)
-
-
-# ---------------------------------------------------------------------------------------- emulate
-def add_emulate_options(em: argparse.ArgumentParser) -> None:
-    em.add_argument("--capture", metavar="DIR",
-                    help="log every connection's traffic; write DIR/<arm>.pcap on exit, on SIGUSR1 "
-                         "and on POST /capture/dump")
-    em.add_argument("--capture-size", type=float, default=64.0, metavar="MB",
-                    help="capture ring per arm (default 64 MB; the oldest traffic goes first)")
-
-
-def on_emulate(cell: Any, args: argparse.Namespace) -> Callable[[], None]:
-    """Start the capture ``--capture`` asks for; returns what to call after the cell stopped."""
-    directory = getattr(args, "capture", None)
-    if not directory:
-        return lambda: None
-    cell.capture.start(limit_bytes=int(args.capture_size * 1024 * 1024))
-    cell.capture.directory = directory
-    lock = threading.Lock()
-
-    def dump() -> None:
-        with lock:
-            try:
-                files = cell.capture.dump(directory)
-                print("capture: " + " ".join(str(p) for p in files.values()), flush=True)
-            except Exception:  # noqa: BLE001 - a failed dump must not stop the emulator
-                log.exception("capture dump failed")
-
-    if hasattr(signal, "SIGUSR1"):
-        signal.signal(signal.SIGUSR1, lambda signum, frame: threading.Thread(target=dump).start())
-    print(f"capture: on, written to {directory} on exit", flush=True)
-    return dump

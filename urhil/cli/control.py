@@ -1,4 +1,4 @@
-"""``urhil control``, ``urhil status`` and ``urhil demo`` (registered into the urhil CLI).
+"""``urhil control``, ``urhil status`` and ``urhil demo``.
 
     urhil control --config cell.yaml home        # both arms to the home configuration
     urhil control --config cell.yaml carry       # the standard bimanual carry (0.3 m along +y); with an
@@ -25,30 +25,10 @@ def _confirm(arm: str, what: str) -> bool:
     return input(f"{arm}: {what}? Type yes to confirm: ").strip().lower() == "yes"
 
 
-def carry_task(kin, length: float = 0.3):  # noqa: ANN001, ANN201
-    """The standard carry: TCPs 0.4 m apart in front of the bases, facing; the left goes +y."""
-    from urhil.controller.kinematics import inv_transform
-    from urhil.models.kinematics import rpy_to_matrix
-
-    def pose(xyz: tuple[float, float, float], rot: np.ndarray) -> np.ndarray:
-        t = np.eye(4)
-        t[:3, :3], t[:3, 3] = rot, xyz
-        return t
-
-    t_l = pose((-0.2, -0.45, 0.45), rpy_to_matrix(0.0, math.pi / 2, 0.0))
-    t_r = pose((0.2, -0.45, 0.45), rpy_to_matrix(0.0, -math.pi / 2, 0.0))
-    ql = kin.ik(kin.arms[0].name, t_l, np.array([2.34, -1.44, -2.0, -2.84, -2.37, -1.57]))
-    qr = kin.ik(kin.arms[1].name, t_r, np.array([-2.324, -1.692, 2.086, -0.393, 2.388, 1.571]))
-    if ql is None or qr is None:
-        raise RuntimeError("the standard carry is out of reach of this cell")
-    goal = t_l.copy()
-    goal[1, 3] += length
-    return np.concatenate([ql, qr]), inv_transform(t_l) @ t_r, goal
-
-
 def _control(args: argparse.Namespace) -> int:
     from urhil.controller.config import build_controller, load
     from urhil.controller.hal import HalError
+    from urhil.controller.tasks import standard_carry
 
     cfg = load(args.config)
     c = build_controller(cfg, confirm=_confirm)
@@ -63,9 +43,9 @@ def _control(args: argparse.Namespace) -> int:
             r = c.joint_move(np.array(HOME * 2), 0.5, 0.5)
             print(f"home: {'done' if r.completed else f'stopped: {r.fault}'}")
             return 0 if r.completed else 1
-        q0, rel, goal = carry_task(c.kin)
-        c.move_to(q0, 0.5, 0.5)
-        res = c.carry([goal], rel=rel, tcp_speed=args.speed)
+        task = standard_carry(c.kin)
+        c.move_to(task.q_start, 0.5, 0.5)
+        res = c.carry([task.goal], rel=task.rel, tcp_speed=args.speed)
         for f in res.faults:
             print(f"fault on {f.arm}: {f.kind} ({f.detail}{'; then ' + f.cause if f.cause else ''}); "
                   f"other arm stopped {f.cycles_to_stop:.2f} cycles later")
@@ -111,6 +91,12 @@ def _status(args: argparse.Namespace) -> int:
     return 0 if len(up) == len(bs) else 1
 
 
+def _demo(args: argparse.Namespace) -> int:
+    from urhil import demo
+
+    return demo.main(args.model)
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     ctl = sub.add_parser("control", help="run a task on a dual-arm cell")
     ctl.add_argument("--config", required=True, help="controller cell file (see controller/config.py)")
@@ -122,4 +108,4 @@ def register(sub: argparse._SubParsersAction) -> None:
     st.set_defaults(func=_status)
     demo = sub.add_parser("demo", help="the main job: a bimanual carry on two embedded emulated arms")
     demo.add_argument("--model", choices=["ur10", "ur10e"], default="ur10e")
-    demo.set_defaults(func=lambda a: __import__("urhil.demo", fromlist=["main"]).main(a.model))
+    demo.set_defaults(func=_demo)

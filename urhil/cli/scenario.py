@@ -8,7 +8,7 @@ import sys
 
 
 def _list(args: argparse.Namespace) -> int:  # noqa: ARG001
-    from urhil.scenarios.base import all_scenarios
+    from urhil.scenarios.library import all_scenarios
 
     scs = all_scenarios()
     w = max(len(s.name) for s in scs)
@@ -18,7 +18,7 @@ def _list(args: argparse.Namespace) -> int:  # noqa: ARG001
 
 
 def _run(args: argparse.Namespace) -> int:
-    from urhil.scenarios.base import get
+    from urhil.scenarios.library import get
     from urhil.scenarios.runner import format_report, run
 
     try:

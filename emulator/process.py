@@ -1,4 +1,4 @@
-"""Start ``urhil emulate`` in its own process, as it would run beside a real controller; lease
+"""Start the emulator (``python -m urhil.emulator``) in its own process, as it would run beside a real controller; lease
 loopback subnets so parallel test processes (pytest-xdist workers) never collide."""
 
 from __future__ import annotations
@@ -67,7 +67,7 @@ class EmulatorProcess:
 
 
 def start(*args: str, timeout: float = 30.0) -> EmulatorProcess:
-    cmd = [sys.executable, "-m", "urhil.cli", "emulate", "--quiet", "--control-port", "0", *args]
+    cmd = [sys.executable, "-m", "urhil.emulator", "--quiet", "--control-port", "0", *args]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
     lines: list[str] = []

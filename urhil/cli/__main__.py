@@ -1,0 +1,7 @@
+"""``python -m urhil.cli``: the urhil command line."""
+
+import sys
+
+from urhil.cli import main
+
+sys.exit(main())
