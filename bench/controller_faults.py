@@ -22,9 +22,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench._stats import summary  # noqa: E402
-from tests.integration import emulator_process as ep  # noqa: E402
-from tests.integration.controller_cell import controller_for, standard_carry  # noqa: E402
+from bench._stats import summary
+from tests.integration import emulator_process as ep
+from tests.integration.controller_cell import controller_for, standard_carry
 
 
 def main() -> None:

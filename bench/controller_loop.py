@@ -21,11 +21,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from urhil.scenarios.tasks import carry_errors  # noqa: E402
+from urhil.scenarios.tasks import carry_errors
 
-from bench._stats import summary  # noqa: E402
-from tests.integration import emulator_process as ep  # noqa: E402
-from tests.integration.controller_cell import controller_for, standard_carry  # noqa: E402
+from bench._stats import summary
+from tests.integration import emulator_process as ep
+from tests.integration.controller_cell import controller_for, standard_carry
 
 
 def session(lockstep: bool, backend: str, speeds: list[float], runs: int) -> None:

@@ -12,10 +12,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from urhil.emulator import config  # noqa: E402
-from urhil.emulator.cell import Cell  # noqa: E402
+from urhil.emulator import config
+from urhil.emulator.cell import Cell
 
-from bench._stats import summary  # noqa: E402
+from bench._stats import summary
 
 
 def run(model: str, seconds: float) -> None:

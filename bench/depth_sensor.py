@@ -21,12 +21,12 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from urhil.emulator import config  # noqa: E402
-from urhil.emulator.cell import Cell  # noqa: E402
-from urhil.emulator.sensors.depth import DepthSensor, DepthSensorSpec  # noqa: E402
-from urhil.models.mjcf import SceneObject  # noqa: E402
+from urhil.emulator import config
+from urhil.emulator.cell import Cell
+from urhil.emulator.sensors.depth import DepthSensor, DepthSensorSpec
+from urhil.models.mjcf import SceneObject
 
-from bench._stats import summary  # noqa: E402
+from bench._stats import summary
 
 Q = {"left": [0.4, -1.3, 1.4, -1.7, -1.4, 0.3], "right": [-0.4, -1.8, 1.7, -1.4, -1.7, -0.3]}
 CONVEYOR = {"name": "crate", "shape": "box", "size": [0.08] * 3, "pos": [-0.7, 0.6, 0.3], "kinematic": True,

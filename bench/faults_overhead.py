@@ -25,8 +25,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from urhil.emulator.faults.pipes import Drop, FaultPipe, Latency, Stats  # noqa: E402
-from urhil.emulator.transport.pipe import Pipe  # noqa: E402
+from urhil.emulator.faults.pipes import Drop, FaultPipe, Latency, Stats
+from urhil.emulator.transport.pipe import Pipe
 
 N = 200_000
 

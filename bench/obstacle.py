@@ -30,18 +30,18 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from urhil.controller.kinematics import CellKinematics  # noqa: E402
-from urhil.controller.motion import JointLimits, carry_trajectory  # noqa: E402
-from urhil.controller.perception.distance import DistanceQuery  # noqa: E402
-from urhil.controller.perception.geometry import ArmGeometry, HeldObject  # noqa: E402
-from urhil.controller.perception.monitor import MonitorConfig, ObstacleMonitor  # noqa: E402
-from urhil.controller.perception.occupancy import OccupancyMap, SelfFilter  # noqa: E402
-from urhil.controller.perception.replan import Replanner  # noqa: E402
-from urhil.controller.perception.synthetic import Box, Camera, capsule_points, cell_surfaces  # noqa: E402
-from urhil.models.cell import dual_cell  # noqa: E402
-from urhil.scenarios.tasks import standard_carry  # noqa: E402
+from urhil.controller.kinematics import CellKinematics
+from urhil.controller.motion import JointLimits, carry_trajectory
+from urhil.controller.perception.distance import DistanceQuery
+from urhil.controller.perception.geometry import ArmGeometry, HeldObject
+from urhil.controller.perception.monitor import MonitorConfig, ObstacleMonitor
+from urhil.controller.perception.occupancy import OccupancyMap, SelfFilter
+from urhil.controller.perception.replan import Replanner
+from urhil.controller.perception.synthetic import Box, Camera, capsule_points, cell_surfaces
+from urhil.models.cell import dual_cell
+from urhil.scenarios.tasks import standard_carry
 
-from bench._stats import summary  # noqa: E402
+from bench._stats import summary
 
 BOX = Box((-0.055, -0.155, 0.0), (0.055, -0.055, 0.315))
 ROOM_FLOOR = Box((-4.0, -4.0, -0.6), (4.0, 4.0, -0.5))
@@ -59,7 +59,7 @@ def with_arms(scene: np.ndarray, geo: ArmGeometry, q: np.ndarray) -> np.ndarray:
     return np.concatenate([scene, capsule_points(geo.place(q), geo.radii, 300)])
 
 
-def timed(f, n: int) -> list[float]:  # noqa: ANN001
+def timed(f, n: int) -> list[float]:
     out = []
     for _ in range(n):
         t0 = time.perf_counter()
@@ -101,7 +101,7 @@ def scenarios(n: int, clock: str | None) -> None:
               f"wall {summary(wall_ms, ' ms', 1e3)}; splice lead left {summary(ahead, ' ms', 1e3)}")
 
 
-def main() -> None:
+def main() -> None:  # noqa: C901 - to split (#11)
     ap = argparse.ArgumentParser()
     ap.add_argument("--reps", type=int, default=20, help="local replans per splice time (global: a quarter)")
     ap.add_argument("--seconds", type=float, default=6.0, help="each real-time run for the CPU share")

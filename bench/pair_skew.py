@@ -23,11 +23,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from urhil.controller.driver import rtde  # noqa: E402
+from urhil.controller.driver import rtde
 
-from tests.integration import emulator_process as ep  # noqa: E402
-from tests.integration.controller_cell import controller_for, standard_carry  # noqa: E402
-from tests.integration.test_state_skew import (  # noqa: E402
+from tests.integration import emulator_process as ep
+from tests.integration.controller_cell import controller_for, standard_carry
+from tests.integration.test_state_skew import (
     OFFSETS,
     figures,
     live_residuals,

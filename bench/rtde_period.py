@@ -23,8 +23,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from tests.integration import emulator_process  # noqa: E402
-from tests.integration.rtde_probe import RTDEProbe  # noqa: E402
+from tests.integration import emulator_process
+from tests.integration.rtde_probe import RTDEProbe
 
 UR_RTDE_CLIENT = textwrap.dedent("""
     import sys, time, rtde_receive

@@ -21,11 +21,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from urhil.scenarios.library import all_scenarios, get  # noqa: E402
-from urhil.scenarios.runner import evaluate, execute  # noqa: E402
+from urhil.scenarios.library import all_scenarios, get
+from urhil.scenarios.runner import evaluate, execute
 
 
-def digest(rec) -> dict[str, str]:  # noqa: ANN001
+def digest(rec) -> dict[str, str]:
     out = {}
     for arm in ("left", "right"):
         a = np.array([[t, *q] for t, q in rec.traces[arm]], dtype=np.float64)

@@ -16,9 +16,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from urhil.emulator.config import STANDARD_PORTS  # noqa: E402
+from urhil.emulator.config import STANDARD_PORTS
 
-from bench._stats import summary  # noqa: E402
+from bench._stats import summary
 
 HOSTS = ("127.0.0.2", "127.0.0.3")
 

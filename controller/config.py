@@ -62,7 +62,7 @@ class ObstacleConfig:
     wait: float = 30.0
     latency: float = 0.02
 
-    def monitor(self, cell: CellDescription, limits=None, tcps=(None, None)):  # noqa: ANN001, ANN201
+    def monitor(self, cell: CellDescription, limits=None, tcps=(None, None)):
         """The ObstacleMonitor this section describes."""
         from urhil.controller.motion import JointLimits
         from urhil.controller.perception.geometry import HeldObject
@@ -140,7 +140,7 @@ KEYS = {"model", "backend", "pc_host", "reverse_port", "clock", "emulated", "aut
         "obstacles"}
 
 
-def from_dict(d: dict) -> ControllerConfig:
+def from_dict(d: dict) -> ControllerConfig:  # noqa: C901 - to split (#11)
     unknown = set(d) - KEYS
     if unknown:
         raise ConfigError(f"unknown keys {sorted(unknown)}; known: {sorted(KEYS)}")
@@ -196,7 +196,7 @@ def load(path: str) -> ControllerConfig:
     return from_dict(data)
 
 
-def build_controller(cfg: ControllerConfig, confirm=None, **kw):  # noqa: ANN001, ANN003, ANN201
+def build_controller(cfg: ControllerConfig, confirm=None, **kw):
     """The DualArmController the cell file describes (not connected)."""
     from urhil.controller.dual import DualArmController
     from urhil.controller.hal import make_backend

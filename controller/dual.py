@@ -277,7 +277,7 @@ class DualArmController:
         if hold:  # answered just now: the loop starts from the next, unanswered state
             self._hold_seen = [s.seq if (s := self.sync.latest(i)) else 0 for i in range(2)]
 
-    def _loop(self, traj: Trajectory, sup: Supervisor, sync: StateSync, bs: list[ArmBackend],
+    def _loop(self, traj: Trajectory, sup: Supervisor, sync: StateSync, bs: list[ArmBackend],  # noqa: C901 - to split (#11)
               dt: float, rel: Array | None = None) -> RunResult:
         hooks = self._obstacle_hooks(rel)
         guards = [CycleGuard(self.limits.slice(slice(6 * i, 6 * i + 6)), dt) for i in range(2)]
@@ -376,7 +376,7 @@ class DualArmController:
                     res.completed = hooks.blocked is None
                 return res
 
-    def _follow_to_rest(self, fault: Fault, sup: Supervisor, sync: StateSync, bs: list[ArmBackend],
+    def _follow_to_rest(self, fault: Fault, sup: Supervisor, sync: StateSync, bs: list[ArmBackend],  # noqa: C901 - to split (#11)
                         guards: list[CycleGuard], rel: Array, seen: list[int], dt: float, t_last: float) -> Fault:
         """A protective stop on one arm of a carry: the arm brakes by itself (its states keep
         coming); the other follows it to rest at the relative pose instead of braking on its own
@@ -530,7 +530,7 @@ class DualArmController:
                 k += 1
         return traj, marks
 
-    def carry(self, left_targets: Sequence[Array], *, rel: Array | None = None,
+    def carry(self, left_targets: Sequence[Array], *, rel: Array | None = None,  # noqa: C901 - to split (#11)
               tcp_speed: float = DEFAULT_TCP_SPEED, max_recoveries: int = 3,
               on_fault: Callable[[Fault], None] | None = None) -> CarryResult:
         """Coordinated carry: left TCP through ``left_targets`` (world), right at T_left @ rel
@@ -607,7 +607,7 @@ class DualArmController:
 
     # -- obstacles ------------------------------------------------------------------------------------
 
-    def _obstacle_hooks(self, rel: Array | None):  # noqa: ANN202 - controller.perception.hooks.LoopHooks | None
+    def _obstacle_hooks(self, rel: Array | None):
         """Per-run obstacle handling: carries only (a joint move has no relative pose to detour with)."""
         if self.obstacles is None or rel is None:
             return None

@@ -338,7 +338,7 @@ class _ForwardRun:
         late = tau - (start if start is not None else self.t_begin) > self.traj.duration + END_MARGIN  # type: ignore[operator]
         return ("timeout", 0) if late else (None, 0)
 
-    def _loop(self, watch: _PhaseWatch) -> RunResult:
+    def _loop(self, watch: _PhaseWatch) -> RunResult:  # noqa: C901 - to split (#11)
         ctrl, sync, sup, res, dt = self.ctrl, self.sync, self.sup, self.res, self.dt
         token = random.randint(1, 2**31 - 1)
         for i, d in enumerate(self.drivers):

@@ -41,7 +41,7 @@ class LockstepError(HalError):
 
 
 class Pacer:
-    def __init__(self, backends: Sequence, sync, error: type[Exception] = LockstepError) -> None:  # noqa: ANN001
+    def __init__(self, backends: Sequence, sync, error: type[Exception] = LockstepError) -> None:
         self.backends = list(backends)
         self.sync = sync
         self.error = error

@@ -193,7 +193,7 @@ class Cell:
         if self._thread is None or threading.current_thread() is self._thread:
             try:
                 fut.set_result(fn())
-            except Exception as e:  # noqa: BLE001 - handed back to the caller
+            except Exception as e:
                 fut.set_exception(e)
             return fut
         self._requests.put((fn, fut))
@@ -207,7 +207,7 @@ class Cell:
                 return
             try:
                 fut.set_result(fn())
-            except Exception as e:  # noqa: BLE001
+            except Exception as e:
                 fut.set_exception(e)
 
     def run_cycles(self, n: int) -> None:

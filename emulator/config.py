@@ -91,7 +91,7 @@ def _loopback(host: str, what: str) -> str:
     return host
 
 
-def build(model: str = "ur10", arms: int = 2, clock: str = "realtime", boot: str = "power_off",
+def build(model: str = "ur10", arms: int = 2, clock: str = "realtime", boot: str = "power_off",  # noqa: C901 - to split (#11)
           host: str | None = None, port_offset: int = 100, control_port: int | None = 8474,
           arm_overrides: list[dict] | None = None) -> CellConfig:
     """A cell of ``arms`` arms of ``model``, laid out along x (two arms: x = -0.5 and +0.5)."""

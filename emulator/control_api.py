@@ -79,16 +79,16 @@ class ControlServer:
                     self._reply(200, api.dispatch(method, self.path, body))
                 except ApiError as e:
                     self._reply(e.status, {"error": str(e)})
-                except Exception as e:  # noqa: BLE001 - the endpoint must not die
+                except Exception as e:
                     self._reply(500, {"error": f"{type(e).__name__}: {e}"})
 
-            def do_GET(self) -> None:  # noqa: N802
+            def do_GET(self) -> None:
                 self._handle("GET")
 
-            def do_POST(self) -> None:  # noqa: N802
+            def do_POST(self) -> None:
                 self._handle("POST")
 
-            def do_DELETE(self) -> None:  # noqa: N802
+            def do_DELETE(self) -> None:
                 self._handle("DELETE")
 
         self.httpd = ThreadingHTTPServer((host, port), Handler)
@@ -118,7 +118,7 @@ class ControlServer:
             raise ApiError(404, f"no arm {name!r}; arms: {sorted(self.cell.arms)}")
         return arm
 
-    def dispatch(self, method: str, path: str, body: dict) -> Any:
+    def dispatch(self, method: str, path: str, body: dict) -> Any:  # noqa: C901 - to split (#11)
         url = urlparse(path)
         parts = [p for p in url.path.split("/") if p]
         query = {k: v[-1] for k, v in parse_qs(url.query).items()}

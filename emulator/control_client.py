@@ -27,7 +27,7 @@ class ControlClient:
         except urllib.error.HTTPError as e:
             try:
                 msg = json.loads(e.read()).get("error", str(e))
-            except Exception:  # noqa: BLE001
+            except Exception:
                 msg = str(e)
             raise ControlError(f"{method} {path}: {e.code} {msg}") from None
 

@@ -121,7 +121,7 @@ def start_capture(cell: Cell, args: argparse.Namespace) -> Callable[[], None]:
             try:
                 files = cell.capture.dump(directory)
                 print("capture: " + " ".join(str(p) for p in files.values()), flush=True)
-            except Exception:  # noqa: BLE001 - a failed dump must not stop the emulator
+            except Exception:
                 log.exception("capture dump failed")
 
     if hasattr(signal, "SIGUSR1"):

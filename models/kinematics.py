@@ -198,7 +198,7 @@ def ik_all(params: RobotParams, t: Array, q6_free: float = 0.0) -> list[Array]:
     return [np.array(s) for s in _ik(params, t, q6_free)]
 
 
-def _ik(params: RobotParams, t: Array, q6_free: float) -> list[tuple[float, ...]]:
+def _ik(params: RobotParams, t: Array, q6_free: float) -> list[tuple[float, ...]]:  # noqa: C901 - to split (#11)
     if not is_ur_geometry(params):
         raise ValueError(f"{params.name}: DH table is not of the UR form the closed-form IK assumes")
     th = params.dh_theta

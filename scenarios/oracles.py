@@ -20,7 +20,7 @@ COLLISION_CODE = 153
 HOLD_AFTER = 0.3  # s an arm must stay at rest after it stopped
 
 
-def _first_fault(rec, arm: str | None = None) -> Fault | None:  # noqa: ANN001
+def _first_fault(rec, arm: str | None = None) -> Fault | None:
     for f in rec.faults:
         if arm is None or f.arm == arm:
             return f
@@ -31,7 +31,7 @@ def fault_reported(arm: str, kinds: Iterable[str]) -> Oracle:
     """The supervisor's first fault names this arm ("*": either) and one of these kinds."""
     kinds = frozenset(kinds)
 
-    def f(rec) -> Verdict:  # noqa: ANN001
+    def f(rec) -> Verdict:
         if not rec.faults:
             return Verdict(False, f"no fault reported (want {arm}: {'/'.join(sorted(kinds))})")
         x = rec.faults[0]
@@ -43,7 +43,7 @@ def fault_reported(arm: str, kinds: Iterable[str]) -> Oracle:
 
 def no_fault() -> Oracle:
     """The fault does not stop the carry: the supervisor saw nothing."""
-    def f(rec) -> Verdict:  # noqa: ANN001
+    def f(rec) -> Verdict:
         return Verdict(not rec.faults, f"{len(rec.faults)} faults" + (f" (first {rec.faults[0].kind} on "
                                                                       f"{rec.faults[0].arm})" if rec.faults else ""))
 
@@ -70,7 +70,7 @@ def rest_lag(trace: list[tuple[float, list[float]]], t_from: float, cycles: int 
 def both_stopped_within(ms: float, arms: tuple[str, ...] = ("left", "right")) -> Oracle:
     """Both arms at rest (physics trace) within ``ms`` of the first fault's news, and staying at
     rest for ``HOLD_AFTER`` s more (or until the next run started, if sooner)."""
-    def f(rec) -> Verdict:  # noqa: ANN001
+    def f(rec) -> Verdict:
         x = _first_fault(rec)
         if x is None:
             return Verdict(False, "no fault to stop on")
@@ -101,7 +101,7 @@ def relative_pose_error(max_mm: float, max_deg: float, min_samples: int = 100, s
     """Physics relative pose error over every carry run that ran to its end (undisturbed motion;
     for faults that do not stop the carry, the motion under the fault); ``stopped``: also the runs
     the controller itself stopped along the path (an obstacle), whose stop must keep the pose too."""
-    def f(rec) -> Verdict:  # noqa: ANN001
+    def f(rec) -> Verdict:
         dps, drs = [], []
         for r in rec.runs:
             if (r.completed or (stopped and getattr(r, "blocked", None) is not None)) and r.label == "carry":
@@ -122,7 +122,7 @@ def pose_kept_through_stop(max_mm: float, max_deg: float, window: float = 1.0) -
     """Physics relative pose error from the last trajectory instant of the first run a fault
     stopped until ``window`` s later (both arms at rest by then; a protective stop's lockout
     holds them there): a stop that keeps the grasp."""
-    def f(rec) -> Verdict:  # noqa: ANN001
+    def f(rec) -> Verdict:
         r = next((r for r in rec.runs if r.fault is not None and r.label == "carry" and r.cycles), None)
         if r is None:
             return Verdict(False, "no carry run was stopped by a fault")
@@ -139,7 +139,7 @@ def pose_kept_through_stop(max_mm: float, max_deg: float, window: float = 1.0) -
 
 def task_completed(tol_mm: float = 2.0, min_recoveries: int = 0) -> Oracle:
     """The carry completed (after at least ``min_recoveries`` recoveries) with the left TCP at the goal."""
-    def f(rec) -> Verdict:  # noqa: ANN001
+    def f(rec) -> Verdict:
         if rec.result is None or not rec.result.completed or rec.final_q is None:
             return Verdict(False, f"not completed ({rec.error or 'carry gave up'})")
         t_l = rec.c.kin.fk("left", rec.final_q[:6])
@@ -153,7 +153,7 @@ def task_completed(tol_mm: float = 2.0, min_recoveries: int = 0) -> Oracle:
 
 def within_limits() -> Oracle:
     """Every command the task sent was within the joint position and speed limits."""
-    def f(rec) -> Verdict:  # noqa: ANN001
+    def f(rec) -> Verdict:
         cmds = rec.commands
         if not cmds:
             return Verdict(False, "no command was sent")
@@ -167,7 +167,7 @@ def commands_continuous(max_gap_ms: float = 80.0) -> Oracle:
     """Within each run both arms got commands without a gap beyond ``max_gap_ms`` (below the
     robot program's 100 ms read timeout; a missed cycle is caught up by the step guard) and the
     trajectory time went back only where a new run started."""
-    def f(rec) -> Verdict:  # noqa: ANN001
+    def f(rec) -> Verdict:
         dt = rec.c.period
         worst, back, n = 0.0, 0, 0
         per_arm: dict[int, list[float]] = {0: [], 1: []}
@@ -194,7 +194,7 @@ def commands_continuous(max_gap_ms: float = 80.0) -> Oracle:
 def stream_no_gap(arm: str, max_gap_cycles: float = 1.5) -> Oracle:
     """The arm's RTDE stream during the task: no missing package (sequence) and no gap in its
     controller time beyond ``max_gap_cycles`` control cycles (1.5: every cycle's package came)."""
-    def f(rec) -> Verdict:  # noqa: ANN001
+    def f(rec) -> Verdict:
         s = [x for x in rec.states[arm] if rec.t_task_start <= x[2] <= rec.t_task_end]
         if len(s) < 10:
             return Verdict(False, f"only {len(s)} states during the task")
@@ -209,7 +209,7 @@ def stream_no_gap(arm: str, max_gap_cycles: float = 1.5) -> Oracle:
     return Oracle(f"{arm} RTDE stream without a gap", f)
 
 
-def _collisions(rec) -> list[tuple[str, str]]:  # noqa: ANN001
+def _collisions(rec) -> list[tuple[str, str]]:
     out = []
     for arm, msgs in rec.messages.items():
         for m in msgs:
@@ -220,7 +220,7 @@ def _collisions(rec) -> list[tuple[str, str]]:  # noqa: ANN001
 
 def no_collision() -> Oracle:
     """No C153 collision report on either arm's primary interface."""
-    def f(rec) -> Verdict:  # noqa: ANN001
+    def f(rec) -> Verdict:
         c = _collisions(rec)
         return Verdict(not c, f"{len(c)} collision reports" + (f": {c[0][0]} {c[0][1]}" if c else ""))
 
@@ -229,7 +229,7 @@ def no_collision() -> Oracle:
 
 def collision_detected() -> Oracle:
     """The collision scenario: the arms' contact was reported (C153) and stopped the motion."""
-    def f(rec) -> Verdict:  # noqa: ANN001
+    def f(rec) -> Verdict:
         c = _collisions(rec)
         stopped = bool(rec.runs) and not rec.runs[0].completed
         return Verdict(bool(c) and stopped, f"{len(c)} collision reports"
@@ -240,7 +240,7 @@ def collision_detected() -> Oracle:
 
 def fault_injected(kind: str, min_count: int = 1) -> Oracle:
     """The emulator's fault log shows the fault acted (else a scenario checks nothing)."""
-    def f(rec) -> Verdict:  # noqa: ANN001
+    def f(rec) -> Verdict:
         n = sum(1 for e in rec.fault_log if e["kind"] == kind and e["event"] in ("inject", "injected", "start"))
         events = sorted({e["event"] for e in rec.fault_log if e["kind"] == kind})
         return Verdict(n >= min_count, f"{n} injections of {kind} (events: {', '.join(events) or 'none'})")

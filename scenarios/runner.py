@@ -88,7 +88,7 @@ def _observe(c: DualArmController, rec: RunRecord) -> None:
         rec.messages[name] = []
         states, msgs = rec.states[name], rec.messages[name]
 
-        def on_state(st, _states=states, _fwd=c.sync.on_state) -> None:  # noqa: ANN001
+        def on_state(st, _states=states, _fwd=c.sync.on_state) -> None:
             _states.append((st.seq, st.t_ctrl, st.t_host))
             _fwd(st)
 
@@ -96,7 +96,7 @@ def _observe(c: DualArmController, rec: RunRecord) -> None:
         b.driver.primary.on_message = msgs.append  # type: ignore[attr-defined]
 
 
-def _run_task(sc: Scenario, emu: EmulatorProcess, c: DualArmController, rec: RunRecord) -> None:
+def _run_task(sc: Scenario, emu: EmulatorProcess, c: DualArmController, rec: RunRecord) -> None:  # noqa: C901 - to split (#11)
     task = rec.task
     recover = c.recover
     c.recover = lambda timeout=sc.recover_timeout: recover(timeout)  # type: ignore[method-assign]
@@ -151,7 +151,7 @@ def _run_task(sc: Scenario, emu: EmulatorProcess, c: DualArmController, rec: Run
             rec.runs = [c.joint_move(goal, 0.2, 0.2)]
         else:
             raise ValueError(f"unknown task {sc.task!r}")
-    except Exception as e:  # noqa: BLE001 - a failed recovery is a figure of the run
+    except Exception as e:
         rec.error = f"{type(e).__name__}: {e}"
         log.info("task raised: %s", traceback.format_exc())
     finally:
@@ -171,11 +171,11 @@ def _run_task(sc: Scenario, emu: EmulatorProcess, c: DualArmController, rec: Run
             c.pacer.advance(1.0, "the trace after the task")
         else:
             time.sleep(1.0)
-    except Exception as e:  # noqa: BLE001 - a dead cell after a failed task is part of that failure
+    except Exception as e:
         log.info("no trace after the task: %s", e)
     try:
         rec.final_q = c.q()
-    except Exception:  # noqa: BLE001
+    except Exception:
         rec.final_q = None
 
 
@@ -214,7 +214,7 @@ def execute(sc: Scenario, seed: int = 0, record: str | None = None, viz: bool = 
         if c is not None:
             try:
                 c.close()
-            except Exception:  # noqa: BLE001 - a dead link at the end is no news
+            except Exception:
                 pass
         if emu is not None:
             emu.stop()
@@ -231,7 +231,7 @@ def evaluate(rec: RunRecord) -> list[dict[str, Any]]:
         try:
             v = o.check(rec)
             out.append({"name": o.name, "ok": bool(v.ok), "figure": v.figure})
-        except Exception as e:  # noqa: BLE001 - an oracle that cannot evaluate fails
+        except Exception as e:
             out.append({"name": o.name, "ok": False, "figure": f"error: {type(e).__name__}: {e}"})
     return out
 

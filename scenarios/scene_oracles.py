@@ -46,7 +46,7 @@ def _lerp_path(p0: Vec, move: dict, t0: float) -> Callable[[float], Vec]:
     return lambda t: np.array([np.interp(t - t0, ts, ps[:, i]) for i in range(3)])
 
 
-def object_paths(rec, name: str) -> list[Callable[[float], Vec]]:  # noqa: ANN001
+def object_paths(rec, name: str) -> list[Callable[[float], Vec]]:
     """The object's centre over time for each bound of its push time (one path if exact)."""
     obj = next(o for o in rec.scenario.objects if o["name"] == name)
     p0 = np.asarray(obj["pos"], dtype=float)
@@ -77,7 +77,7 @@ def _capsule(a: Vec, b: Vec, r: float) -> tuple[coal.Capsule, coal.Transform3s]:
     return coal.Capsule(r, max(n, 1e-9)), tf
 
 
-def clearances(rec, name: str, held_radius: float, stride: int = 1) -> tuple[float, str, float]:  # noqa: ANN001
+def clearances(rec, name: str, held_radius: float, stride: int = 1) -> tuple[float, str, float]:
     """(min distance m, capsule label, controller time) between the arms (and the held object)
     and the object over the task's physics trace (every ``stride``-th common sample)."""
     obj = next(o for o in rec.scenario.objects if o["name"] == name)
@@ -103,20 +103,20 @@ def clearances(rec, name: str, held_radius: float, stride: int = 1) -> tuple[flo
 
 def min_clearance(name: str, min_m: float, held_radius: float) -> Oracle:
     """The arms' capsules (and the held object's) never came closer than ``min_m`` to the object."""
-    def f(rec) -> Verdict:  # noqa: ANN001
+    def f(rec) -> Verdict:
         d, label, t = clearances(rec, name, held_radius)
         return Verdict(d >= min_m, f"min {d * 1e3:.1f} mm ({label} at {t:.3f} s; bound {min_m * 1e3:.0f} mm)")
 
     return Oracle(f"clearance to {name} >= {min_m * 1e3:.0f} mm (physics)", f)
 
 
-def _carry_runs(rec) -> list:  # noqa: ANN001
+def _carry_runs(rec) -> list:
     return [r for r in rec.runs if r.label == "carry"]
 
 
 def detoured(kinds: tuple[str, ...] = ("local",), min_count: int = 1) -> Oracle:
     """The loop spliced at least ``min_count`` detours of these kinds into the carry."""
-    def f(rec) -> Verdict:  # noqa: ANN001
+    def f(rec) -> Verdict:
         plans = [p for r in _carry_runs(rec) for p in r.detours]
         n = sum(1 for p in plans if p.kind in kinds)
         desc = ", ".join(f"{p.kind} {p.detour.height * 1e3:.0f} mm up over {p.detour.ramp:.2f} m ramps "
@@ -129,7 +129,7 @@ def detoured(kinds: tuple[str, ...] = ("local",), min_count: int = 1) -> Oracle:
 
 def obstacle_stops(low: int = 0, high: int = 0) -> Oracle:
     """Runs the carry stopped along the path for an obstacle, in [low, high]."""
-    def f(rec) -> Verdict:  # noqa: ANN001
+    def f(rec) -> Verdict:
         n = rec.result.obstacle_stops if rec.result is not None else 0
         why = [r.blocked.reason for r in _carry_runs(rec) if r.blocked is not None]
         return Verdict(low <= n <= high, f"{n} obstacle stops (bounds {low}..{high})"
@@ -141,7 +141,7 @@ def obstacle_stops(low: int = 0, high: int = 0) -> Oracle:
 def stopped_or_global() -> Oracle:
     """A path no local detour passes: the carry stopped along the path at least once, or took a
     global detour; never a local one."""
-    def f(rec) -> Verdict:  # noqa: ANN001
+    def f(rec) -> Verdict:
         kinds = [p.kind for r in _carry_runs(rec) for p in r.detours]
         n = rec.result.obstacle_stops if rec.result is not None else 0
         ok = (n >= 1 or "global" in kinds) and "local" not in kinds

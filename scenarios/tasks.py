@@ -17,7 +17,7 @@ from urhil.controller.tasks import CarryTask, pose, standard_carry
 REST_SPEED = 2e-3  # rad/s, every joint: at rest
 
 
-def paired_trace(emu, t_from: float, t_to: float = math.inf) -> list[tuple[float, list[float], list[float]]]:  # noqa: ANN001
+def paired_trace(emu, t_from: float, t_to: float = math.inf) -> list[tuple[float, list[float], list[float]]]:
     """(left controller time, q left, q right) of the physics at every cell cycle whose left time
     is in [t_from, t_to]. Paired by the cell's cycle, not by controller time: an arm's clock may
     be offset, drift, or restart with its controller (its time then goes back, and the window
@@ -36,7 +36,7 @@ def paired_trace(emu, t_from: float, t_to: float = math.inf) -> list[tuple[float
     return [(t, q, right[k]) for t, q, k in left if k in right]
 
 
-def relative_errors(emu, kin: CellKinematics, rel: np.ndarray, t_from: float, t_to: float):  # noqa: ANN001, ANN201
+def relative_errors(emu, kin: CellKinematics, rel: np.ndarray, t_from: float, t_to: float):
     """(left times, position error m, rotation error rad) of the physics' relative pose, both
     arms at the same cell cycle, over [t_from, t_to] of the left arm's controller time."""
     pairs = paired_trace(emu, t_from, t_to)
@@ -65,7 +65,7 @@ def collision_goal(kin: CellKinematics, q_start: np.ndarray, overlap: float = 0.
 __all__ = ["CarryTask", "standard_carry", "paired_trace", "relative_errors", "pose", "collision_goal", "REST_SPEED"]
 
 
-def carry_errors(emu, kin: CellKinematics, result, rel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN001
+def carry_errors(emu, kin: CellKinematics, result, rel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Relative pose errors (m, rad) over the carry runs of ``result`` that ran to the end."""
     dps, drs = [], []
     for r in result.runs:

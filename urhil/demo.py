@@ -63,7 +63,7 @@ def _start_emulator(model: str, hosts: list[str]) -> tuple[subprocess.Popen, dic
     return proc, eps, ControlClient(url)
 
 
-def _rel_errors(ctl: ControlClient, kin: CellKinematics, rel: np.ndarray, spans) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN001
+def _rel_errors(ctl: ControlClient, kin: CellKinematics, rel: np.ndarray, spans) -> tuple[np.ndarray, np.ndarray]:
     dp, dr = [], []
     for t0, t1 in spans:
         tl = {round(t, 6): q for t, q in ctl.trace("left", t0) if t <= t1}

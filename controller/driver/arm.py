@@ -101,7 +101,7 @@ class ArmDriver:
         if self.reverse.linked:
             try:
                 self.reverse.stop_program()
-            except Exception:  # noqa: BLE001 - closing anyway
+            except Exception:
                 pass
         if self._supervisor is not None:
             self._supervisor.join(2.0)
@@ -172,7 +172,7 @@ class ArmDriver:
                 try:
                     log.info("%s: re-sending the robot program", self.name)
                     self.start_program()
-                except Exception as e:  # noqa: BLE001 - keep trying while wanted
+                except Exception as e:
                     log.warning("%s: program restart failed: %s", self.name, e)
                     delay = min(delay * 2, 5.0)
 

@@ -178,7 +178,7 @@ class DashboardClient:
     def running(self) -> bool:
         return self._parsed("running", parse_bool)
 
-    def _parsed(self, command: str, parse):  # noqa: ANN001, ANN202 - parse: str -> T | None
+    def _parsed(self, command: str, parse):
         text = self.request(command)
         value = parse(text)
         if value is None:

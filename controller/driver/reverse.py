@@ -142,7 +142,7 @@ class ReverseServer:
         self._socks.clear()
         try:
             self._sel.close()
-        except Exception:  # noqa: BLE001 - closing anyway
+        except Exception:
             pass
 
     def __enter__(self) -> ReverseServer:
@@ -184,7 +184,7 @@ class ReverseServer:
             except (OSError, ValueError):
                 break
 
-    def _handle(self, ready) -> None:  # noqa: ANN001
+    def _handle(self, ready) -> None:
         for key, _ in ready:
             kind, ch = key.data
             if kind == "listen":

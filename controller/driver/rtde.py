@@ -190,7 +190,7 @@ class RtdeConnection:
             try:
                 with self._send_lock:
                     sock.sendall(self._session.pause())
-            except Exception:  # noqa: BLE001 - closing anyway
+            except Exception:
                 pass
         close_quietly(sock)
         if self._thread is not None and self._thread is not threading.current_thread():
@@ -205,7 +205,7 @@ class RtdeConnection:
 
     # -- handshake (lock-step) --------------------------------------------------------------------------
 
-    def _handshake(self) -> None:
+    def _handshake(self) -> None:  # noqa: C901 - to split (#11)
         sock = open_tcp(self.host, self.port, self.timeout)
         sock.settimeout(self.timeout)
         self._stamping = False

@@ -86,7 +86,7 @@ class OwnBackend:
     def start_control(self, timeout: float = 10.0) -> None:
         try:
             self.driver.start_program(timeout)
-        except Exception as e:  # noqa: BLE001 - one error type for the caller
+        except Exception as e:
             raise HalError(f"{self.name}: robot program did not start: {e}") from e
 
     def stop_control(self) -> None:
@@ -167,7 +167,7 @@ class OwnBackend:
         try:
             rtde.close()
             rtde.connect()
-        except Exception:  # noqa: BLE001 - refused / not answering: try again next cycle
+        except Exception:
             return False
         return True
 
@@ -176,13 +176,13 @@ class OwnBackend:
         d = self.driver
         gen = d.reverse.generation
         d.program_starts += 1
-        d._want_program = True  # noqa: SLF001 - the driver's own flag: a program is wanted
+        d._want_program = True
         d.primary.send_script(d.program_text())
         return gen
 
     def end_program(self) -> None:
         """Lockstep: ask the robot program to end (nothing waits)."""
-        self.driver._want_program = False  # noqa: SLF001
+        self.driver._want_program = False
         try:
             if self.driver.reverse.linked:
                 self.driver.reverse.stop_program()
@@ -224,7 +224,7 @@ class OwnBackend:
             self._acked = n
             try:
                 self.driver.rtde.send_inputs(1, [n % 2**31])
-            except Exception:  # noqa: BLE001 - a lost link shows up as a stale / disconnected arm
+            except Exception:
                 pass
 
     # -- commands -----------------------------------------------------------------------------------
@@ -247,7 +247,7 @@ class OwnBackend:
         try:
             prog = self.driver.dashboard.program_state()
             program = f"{prog[0].name} {prog[1]}".strip()
-        except Exception:  # noqa: BLE001 - status must not fail
+        except Exception:
             program = "unknown"
         return LinkStatus(self.name, self.kind, self.state_link, self.control_link,
                           None if st is None else st.robot_mode, None if st is None else st.safety_mode,

@@ -296,7 +296,7 @@ class UrRtdeBackend:
         now = time.perf_counter()
         try:
             program = self.dash.programState().strip()
-        except Exception:  # noqa: BLE001 - status must not fail
+        except Exception:
             program = PROGRAM_STATES.get(st.runtime_state, "unknown") if st is not None else "unknown"
         return LinkStatus(self.name, self.kind, self.state_link, self.control_link,
                           None if st is None else st.robot_mode, None if st is None else st.safety_mode,

@@ -41,7 +41,7 @@ def _serve(conn: Connection, host: str, status: mmap.mmap) -> None:  # pragma: n
 
     try:
         ctrl = rtde_control.RTDEControlInterface(host)
-    except Exception as e:  # noqa: BLE001 - reported to the parent
+    except Exception as e:
         conn.send((False, f"{type(e).__name__}: {e}"))
         return
     conn.send((True, None))
@@ -52,7 +52,7 @@ def _serve(conn: Connection, host: str, status: mmap.mmap) -> None:  # pragma: n
         while not stop.is_set():
             try:
                 up, running = bool(ctrl.isConnected()), bool(ctrl.isProgramRunning())
-            except Exception:  # noqa: BLE001 - a status read must not end the child
+            except Exception:
                 up = running = False
             drops += was and not up
             was = up
@@ -67,7 +67,7 @@ def _serve(conn: Connection, host: str, status: mmap.mmap) -> None:  # pragma: n
             break
         try:
             conn.send((True, getattr(ctrl, name)(*args)))
-        except Exception as e:  # noqa: BLE001 - reported to the parent
+        except Exception as e:
             conn.send((False, f"{type(e).__name__}: {e}"))
     stop.set()
 
@@ -158,19 +158,19 @@ class ControlProcess:
         return bool(up), bool(running), drops
 
     # What the backend uses of RTDEControlInterface.
-    def isConnected(self) -> bool:  # noqa: N802 - ur_rtde's names
+    def isConnected(self) -> bool:
         return self.alive and self._read_status()[0]
 
-    def isProgramRunning(self) -> bool:  # noqa: N802
+    def isProgramRunning(self) -> bool:
         return self.alive and self._read_status()[1]
 
-    def servoStop(self, *args: Any) -> Any:  # noqa: N802
+    def servoStop(self, *args: Any) -> Any:
         return self.call("servoStop", *args)
 
-    def stopScript(self) -> Any:  # noqa: N802
+    def stopScript(self) -> Any:
         return self.call("stopScript")
 
-    def reuploadScript(self) -> Any:  # noqa: N802
+    def reuploadScript(self) -> Any:
         return self.call("reuploadScript")
 
     @property

@@ -289,7 +289,7 @@ class ObstacleMonitor:
                 self._wake.clear()
                 if not self._stop.is_set():
                     self.step()
-        except BaseException as e:  # noqa: BLE001 - kept for the loop to see; the worker ends
+        except BaseException as e:
             self.error = e
 
     def q_at(self, t: float) -> Array | None:

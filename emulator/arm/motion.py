@@ -291,7 +291,7 @@ class _Cartesian(Generator):
     in the flange frame. A pose without an IK solution near the last joints, or one needing a
     joint jump, stops the generator (``failed``) where it is."""
 
-    def __init__(self, params, q: Array, tcp: Array) -> None:  # noqa: ANN001 - RobotParams
+    def __init__(self, params, q: Array, tcp: Array) -> None:
         from urhil.models.kinematics import fk
 
         self.params = params
@@ -338,7 +338,7 @@ class LinearMove(_Cartesian):
     along max(path length, rotation angle) with a (m/s²) and v (m/s; rad/s for a pure rotation)
     [U: how the controller weighs rotation], joints by IK each cycle."""
 
-    def __init__(self, params, q: Array, tcp: Array, target: Array, v: float, a: float,  # noqa: ANN001
+    def __init__(self, params, q: Array, tcp: Array, target: Array, v: float, a: float,
                  t: float = 0.0) -> None:
         super().__init__(params, q, tcp)
         self.T0 = self.T.copy()
@@ -373,7 +373,7 @@ class CircularMove(_Cartesian):
     """``movec``: the TCP on the circle through start, via and end (mode 0: orientation
     interpolated start to end; mode 1: kept) [U: orientation rule], trapezoidal along the arc."""
 
-    def __init__(self, params, q: Array, tcp: Array, via: Array, target: Array, v: float,  # noqa: ANN001
+    def __init__(self, params, q: Array, tcp: Array, via: Array, target: Array, v: float,
                  a: float, mode: int = 0) -> None:
         super().__init__(params, q, tcp)
         self.T0 = self.T.copy()
@@ -427,7 +427,7 @@ class SpeedL(_Cartesian):
     """``speedl``: a TCP twist (Base frame: m/s, rad/s) ramped with a (linear) and a_rot, the pose
     integrated, joints by IK. Lapses like ``SpeedJ`` (``deadline``)."""
 
-    def __init__(self, params, q: Array, tcp: Array) -> None:  # noqa: ANN001
+    def __init__(self, params, q: Array, tcp: Array) -> None:
         super().__init__(params, q, tcp)
         self.v = np.zeros(6)
         self.target = np.zeros(6)
@@ -475,7 +475,7 @@ class ServoC(_Cartesian):
     """``servoc``: the TCP approaches the latest target pose at up to v (m/s) with acceleration a,
     braking to arrive; orientation turns in proportion [U: the controller's servoc profile]."""
 
-    def __init__(self, params, q: Array, tcp: Array) -> None:  # noqa: ANN001
+    def __init__(self, params, q: Array, tcp: Array) -> None:
         super().__init__(params, q, tcp)
         self.target = self.T.copy()
         self.v, self.a = 0.25, 1.2
@@ -515,7 +515,7 @@ class Follow(Generator):
     """Freedrive / teach mode: the reference follows the measured joints with zero velocity, so
     the servo only damps and the arm yields to external forces (contacts, a pushing hand)."""
 
-    def __init__(self, measure) -> None:  # noqa: ANN001 - () -> joint positions
+    def __init__(self, measure) -> None:
         self.measure = measure
 
     def step(self, dt: float) -> tuple[Reference, bool]:

@@ -75,7 +75,7 @@ def _index(v: Value, n: int, what: str) -> int:
 class ArmHost:
     """The arm side of the interpreter (implements interpreter.Host)."""
 
-    def __init__(self, arm, allow: tuple = DEFAULT_ALLOW) -> None:  # noqa: ANN001 - EmulatedArm
+    def __init__(self, arm, allow: tuple = DEFAULT_ALLOW) -> None:
         self.arm = arm
         self.params = arm.params
         self.step_time: float = arm.step_time
@@ -204,7 +204,7 @@ class ArmHost:
                 t = 1.5 * lead / cap
         return motion.JointMove(start, target, max(v, 1e-6), max(a, 1e-6), t)
 
-    def _wait_motion(self, make, what: str) -> Gen:  # noqa: ANN001 - () -> Generator
+    def _wait_motion(self, make, what: str) -> Gen:
         """Run a finite motion to its end, re-planning it if the arm replaced it meanwhile."""
         gen = self._set_motion(make())
         while True:
@@ -466,7 +466,7 @@ class ArmHost:
         return Pose(matrix_to_pose(self._fk_tcp(joints, self._tcp_arg(tcp))))
 
     @builtin()
-    def get_inverse_kin(self, x: Value, qnear: Value = None, maxPositionError: Value = 1e-10,  # noqa: N803
+    def get_inverse_kin(self, x: Value, qnear: Value = None, maxPositionError: Value = 1e-10,
                         maxOrientationError: Value = 1e-10, tcp: Value = "active") -> list[float]:
         q = self._ik(x, qnear, tcp)
         if q is None:
@@ -475,8 +475,8 @@ class ArmHost:
 
     @builtin()
     def get_inverse_kin_has_solution(self, pose: Value, qnear: Value = None,
-                                     maxPositionError: Value = 1e-10,  # noqa: N803
-                                     maxOrientationError: Value = 1e-10,  # noqa: N803
+                                     maxPositionError: Value = 1e-10,
+                                     maxOrientationError: Value = 1e-10,
                                      tcp: Value = "active") -> bool:
         return self._ik(pose, qnear, tcp) is not None
 
@@ -538,7 +538,7 @@ class ArmHost:
         self._payload(m, None)
 
     @builtin()
-    def set_payload_cog(self, CoG: Value) -> None:  # noqa: N803 - manual name
+    def set_payload_cog(self, CoG: Value) -> None:
         self._payload(self.arm.status.payload_mass, CoG)
 
     @builtin()
@@ -573,7 +573,7 @@ class ArmHost:
 
     # -- force mode, freedrive, teach, contact -------------------------------------------------
     @builtin()
-    def force_mode(self, task_frame: Value, selection_vector: Value, wrench: Value, type: Value,  # noqa: A002
+    def force_mode(self, task_frame: Value, selection_vector: Value, wrench: Value, type: Value,
                    limits: Value) -> None:
         t = _int(type)
         if t not in (1, 2, 3):
@@ -613,7 +613,7 @@ class ArmHost:
         self.motion = None
 
     @builtin()
-    def freedrive_mode(self, freeAxes: Value = None, feature: Value = None) -> None:  # noqa: N803
+    def freedrive_mode(self, freeAxes: Value = None, feature: Value = None) -> None:
         if freeAxes is not None:
             vec(freeAxes, 6)
         self.freedrive = True
@@ -710,7 +710,7 @@ class ArmHost:
         for _ in range(frames):
             yield None
 
-    def _speed(self, kind: type, make, command, t: Value) -> Gen:  # noqa: ANN001
+    def _speed(self, kind: type, make, command, t: Value) -> Gen:
         gen = self.motion
         if not (self._active(gen) and isinstance(gen.inner, kind)):  # type: ignore[union-attr]
             gen = self._set_motion(make())
@@ -743,7 +743,7 @@ class ArmHost:
             lambda g: g.command(target, acc), t))
 
     @builtin(blocking=True)
-    def speedl(self, xd: Value, a: Value = 1.2, t: Value = 0, aRot: Value = "a") -> Gen:  # noqa: N803
+    def speedl(self, xd: Value, a: Value = 1.2, t: Value = 0, aRot: Value = "a") -> Gen:
         target, acc = _q6(xd), fnum(a)
         acc_rot = acc if type(aRot) is str else fnum(aRot)
         tcp = self._tcp()
@@ -783,7 +783,7 @@ class ArmHost:
         return (yield from self._stop(fnum(a)))
 
     @builtin(blocking=True)
-    def stopl(self, a: Value = 1.2, aRot: Value = "a") -> Gen:  # noqa: N803
+    def stopl(self, a: Value = 1.2, aRot: Value = "a") -> Gen:
         # Decelerate in joint space over the time the TCP needs to stop at a (and aRot) [U].
         acc = max(fnum(a), 1e-3)
         acc_rot = acc if type(aRot) is str else max(fnum(aRot), 1e-3)
@@ -794,7 +794,7 @@ class ArmHost:
         return (yield from self._stop(peak / t_stop if peak > 0 else 1.0))
 
 
-def install_interpreter(arm, allow: tuple = DEFAULT_ALLOW) -> Interpreter:  # noqa: ANN001 - EmulatedArm
+def install_interpreter(arm, allow: tuple = DEFAULT_ALLOW) -> Interpreter:
     """Make a URScript interpreter the program engine of ``arm`` and return it."""
     host = ArmHost(arm, allow)
     it = Interpreter(host)

@@ -330,7 +330,7 @@ class RTDESession(Session):
         f = _F64.unpack_from(body)[0]
         return 0.0 < f <= 10000.0
 
-    def _reply(self, t: str, kind: str, cls: type[Packet], msg: bytes, body: bytes) -> Out:
+    def _reply(self, t: str, kind: str, cls: type[Packet], msg: bytes, body: bytes) -> Out:  # noqa: C901 - to split (#11)
         if t == "V":
             p = cls(msg)
             ok = body[:1] == b"\x01"
@@ -742,7 +742,7 @@ def decode_connections(conns: list[Connection], reverse: str = "auto",
             for m in msgs:
                 try:
                     outs = session.feed(to_robot, m)
-                except Exception as e:  # noqa: BLE001 - a malformed message must not stop the decode
+                except Exception as e:
                     outs = [("undecodable", {"bytes": len(m)}, None, f"{type(e).__name__}: {e}")]
                 for kind, summary, pkt, note in outs:
                     ctrl = None

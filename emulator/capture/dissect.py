@@ -277,7 +277,7 @@ class RobotState(Packet):
     fields_desc = [PacketListField("subpackages", [], RobotStateSub)]
 
 
-def _since(end: int):  # noqa: ANN202 - a field is present when its sub-package reaches ``end``
+def _since(end: int):
     return lambda p: p.underlayer is not None and (p.underlayer.length or 0) >= end
 
 
@@ -322,7 +322,7 @@ def _euromap(p: Packet) -> bool:
     return bool(getattr(p, "euromap67_installed", 0))
 
 
-def _mb_since(end: int):  # noqa: ANN202 - as _since, the Euromap67 block shifts the tail by 16
+def _mb_since(end: int):
     return lambda p: (p.underlayer is not None
                       and (p.underlayer.length or 0) >= end + (16 if _euromap(p) else 0))
 

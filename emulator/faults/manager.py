@@ -215,7 +215,7 @@ class FaultManager:
     def set_seed(self, seed: int) -> None:
         self.host.call(lambda: setattr(self, "seed", int(seed)))
 
-    def api(self, method: str, parts: builtins.list[str], body: dict, query: dict) -> Any:
+    def api(self, method: str, parts: builtins.list[str], body: dict, query: dict) -> Any:  # noqa: C901 - to split (#11)
         """``/faults`` routes of the control endpoint (already on the loop thread)."""
         rest = parts[1:]
         if method == "GET" and not rest:
@@ -342,7 +342,7 @@ class FaultManager:
         self._watching.add(arm)
 
     # -- internals: effects -------------------------------------------------------------
-    def _inject(self, f: Fault) -> None:
+    def _inject(self, f: Fault) -> None:  # noqa: C901 - to split (#11)
         s = f.spec
         detail: dict[str, Any] = {}
         if s.family == "net":
@@ -394,7 +394,7 @@ class FaultManager:
                 f.memo[arm] = {"start": self.host.arm_tick(arm), "applied": 0}
         self._log(f, "inject", detail)
 
-    def _clear(self, f: Fault, by: str) -> None:
+    def _clear(self, f: Fault, by: str) -> None:  # noqa: C901 - to split (#11)
         s = f.spec
         detail: dict[str, Any] = {"by": by}
         if s.family == "net" and s.kind != "disconnect":

@@ -326,7 +326,7 @@ class FaultProxy:
         if t is None or not t.is_alive() or threading.current_thread() is t:  # nobody else runs it
             try:
                 fut.set_result(fn())
-            except Exception as e:  # noqa: BLE001
+            except Exception as e:
                 fut.set_exception(e)
             return fut
         self._requests.put((fn, fut))
@@ -434,7 +434,7 @@ class FaultProxy:
                     break
                 try:
                     fut.set_result(fn())
-                except Exception as e:  # noqa: BLE001
+                except Exception as e:
                     fut.set_exception(e)
             self.faults.on_cycle()
             now = self.faults.clock.now_ns

@@ -120,7 +120,7 @@ class Schedule:
 _AXES = {"x": 0, "y": 1, "z": 2}
 
 
-def check_condition(raw: Any, arm_names: list[str], default_arm: str | None) -> dict:
+def check_condition(raw: Any, arm_names: list[str], default_arm: str | None) -> dict:  # noqa: C901 - to split (#11)
     """Validate a ``when`` condition; returns it normalised."""
     if not isinstance(raw, dict) or len(raw) != 1:
         raise ValueError("when is one condition: joint, tcp, tcp_speed, message, mode or nth_message")

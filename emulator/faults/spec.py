@@ -175,7 +175,7 @@ def _channels(v: Any, family: str) -> tuple[str, ...]:
     return tuple(dict.fromkeys(out))
 
 
-def parse(raw: Any, arm_names: list[str], controller: bool = True) -> Spec:
+def parse(raw: Any, arm_names: list[str], controller: bool = True) -> Spec:  # noqa: C901 - to split (#11)
     """Validate ``raw``; ``ValueError`` with a message a user can act on."""
     if not isinstance(raw, dict):
         raise ValueError("a fault spec is a JSON object")

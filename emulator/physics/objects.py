@@ -70,10 +70,10 @@ class Hold:
     pos: Vec3
     quat: Quat
 
-    def pose(self, t: float) -> tuple[Vec3, Quat]:  # noqa: ARG002 - same call as the others
+    def pose(self, t: float) -> tuple[Vec3, Quat]:
         return self.pos, self.quat
 
-    def done(self, t: float) -> bool:  # noqa: ARG002
+    def done(self, t: float) -> bool:
         return True
 
 
@@ -131,7 +131,7 @@ Motion = Hold | Twist | Waypoints
 MAX_WAYPOINTS = 10_000
 
 
-def parse_move(req: dict, pos: Vec3, quat: Quat, t0: float) -> Motion:
+def parse_move(req: dict, pos: Vec3, quat: Quat, t0: float) -> Motion:  # noqa: C901 - to split (#11)
     """A motion from a move request (see the module docstring), starting at cell time ``t0``
     from the current pose (pos, quat). ValueError with a clear message for bad input."""
     if not isinstance(req, dict):

@@ -91,7 +91,7 @@ class DepthSensorSpec:
             raise ValueError(f"port must be in 1..65535, got {self.port}")
 
     @classmethod
-    def from_dict(cls, d: dict) -> DepthSensorSpec:
+    def from_dict(cls, d: dict) -> DepthSensorSpec:  # noqa: C901 - to split (#11)
         """From a cell-file mapping; ``resolution: [w, h]`` and ``range: [min, max]`` are
         accepted for width/height and range_min/range_max."""
         if not isinstance(d, dict):

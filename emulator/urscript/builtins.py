@@ -277,7 +277,7 @@ class PureBuiltins:
         return s[i]
 
     @builtin()
-    def str_sub(self, src: Value, index: Value, len: Value = -1) -> str:  # noqa: A002 - manual name
+    def str_sub(self, src: Value, index: Value, len: Value = -1) -> str:
         s = _string(src)
         i, n = _int(index), _int(len)
         if not 0 <= i <= s.__len__():
@@ -349,7 +349,7 @@ class PureBuiltins:
         return [float(x) for x in matrix_to_rotvec(rpy_to_matrix(r, p, y))]
 
     @builtin()
-    def wrench_trans(self, T_from_to: Value, w_from: Value) -> list[float]:  # noqa: N803 - manual name
+    def wrench_trans(self, T_from_to: Value, w_from: Value) -> list[float]:
         t = to_matrix(pose6(T_from_to))
         w = vec(w_from, 6)
         r, p = t[:3, :3], t[:3, 3]

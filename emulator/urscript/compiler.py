@@ -52,11 +52,11 @@ CONSTANTS: dict[str, Value] = {"pi": math.pi}  # built-in variables [D: the manu
 MAX_CALL_DEPTH = 100  # URScript call depth [U]; well below Python's recursion limit
 
 
-class Halt(BaseException):  # noqa: N818 - a control-flow signal, not an error
+class Halt(BaseException):
     """``halt``: ends the whole program (a BaseException so built-in error wrapping passes it)."""
 
 
-class ThreadKilled(BaseException):  # noqa: N818
+class ThreadKilled(BaseException):
     """A thread killed itself (``kill`` of its own handle)."""
 
 
@@ -280,7 +280,7 @@ class _Compiler:
                             source_line(self.source, node.line), kind=NAME_NOT_FOUND)
 
     # -- pass 1: names -------------------------------------------------------------------------
-    def resolve(self) -> None:
+    def resolve(self) -> None:  # noqa: C901 - to split (#11)
         glob: list[str] = []
         funcs = [self.main, *self.functions.values()]
         nodes = {id(f): list(_walk_local(f.body)) for f in funcs}
@@ -535,7 +535,7 @@ class _FunctionCompiler:
         code = compile_expr(e, self)
         return _copying(code) if _needs_copy(e) else code
 
-    def _call(self, node: ast.Call, gen: bool | None) -> Code | None:
+    def _call(self, node: ast.Call, gen: bool | None) -> Code | None:  # noqa: C901 - to split (#11)
         """Plain closure for a call (gen=None/False), or None if the call must wait."""
         rt = self.rt
         info = self.pc.functions.get(node.func)
@@ -568,7 +568,7 @@ class _FunctionCompiler:
             def call0(s: list) -> Value:
                 try:
                     return fn()
-                except Exception as e:  # noqa: BLE001 - a built-in's failure is a runtime error
+                except Exception as e:
                     raise _wrap_builtin_error(node, e) from None
             return call0
         if n == 1:
@@ -577,7 +577,7 @@ class _FunctionCompiler:
             def call1(s: list) -> Value:
                 try:
                     return fn(a0(s))
-                except Exception as e:  # noqa: BLE001
+                except Exception as e:
                     raise _wrap_builtin_error(node, e) from None
             return call1
         if n == 2:
@@ -586,14 +586,14 @@ class _FunctionCompiler:
             def call2(s: list) -> Value:
                 try:
                     return fn(a0(s), a1(s))
-                except Exception as e:  # noqa: BLE001
+                except Exception as e:
                     raise _wrap_builtin_error(node, e) from None
             return call2
 
         def calln(s: list) -> Value:
             try:
                 return fn(*[c(s) for c in codes])
-            except Exception as e:  # noqa: BLE001
+            except Exception as e:
                 raise _wrap_builtin_error(node, e) from None
         return calln
 
@@ -602,7 +602,7 @@ class _FunctionCompiler:
         """``e`` contains a call that may wait (memoised per node)."""
         return self.pc.node_waits(e, False)
 
-    def gexpr(self, e: ast.Expr) -> Callable[[list], Gen]:
+    def gexpr(self, e: ast.Expr) -> Callable[[list], Gen]:  # noqa: C901 - to split (#11)
         """A generator function evaluating ``e`` (which contains a waiting call)."""
         if not self.waits(e):
             code = compile_expr(e, self)
@@ -707,7 +707,7 @@ class _FunctionCompiler:
                 if blocking:
                     return (yield from fn(*args))
                 return fn(*args)
-            except Exception as e:  # noqa: BLE001
+            except Exception as e:
                 raise _wrap_builtin_error(node, e) from None
 
         return gbuiltin
@@ -788,7 +788,7 @@ class _FunctionCompiler:
             set_index(container(s), [f(s) for f in idx], v, node)
         return set_item2
 
-    def stmt(self, st: ast.Stmt) -> Stmt:
+    def stmt(self, st: ast.Stmt) -> Stmt:  # noqa: C901 - to split (#11)
         """A statement that never waits, as a plain closure."""
         t = type(st)
         if t is ast.Assign:
@@ -858,7 +858,7 @@ class _FunctionCompiler:
             return lambda s: None
         raise AssertionError(f"statement {t.__name__} must be compiled as waiting")  # pragma: no cover
 
-    def gstmt(self, st: ast.Stmt) -> GenStmt:
+    def gstmt(self, st: ast.Stmt) -> GenStmt:  # noqa: C901 - to split (#11)
         """A statement that may wait, as a generator function."""
         t = type(st)
         rt = self.rt

@@ -122,7 +122,7 @@ def _seq(v: Value) -> bool:
     return t is list or t is Pose
 
 
-def _scalar_op(op: str, a: Value, b: Value, node: ast.Node) -> Value:
+def _scalar_op(op: str, a: Value, b: Value, node: ast.Node) -> Value:  # noqa: C901 - to split (#11)
     ta, tb = type(a), type(b)
     if ta is int and tb is int:
         if op == "+":

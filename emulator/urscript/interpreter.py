@@ -153,7 +153,7 @@ class Scheduler:
                 self.crit_owner, self.crit_depth = None, 0
 
     # -- frames -----------------------------------------------------------------------------
-    def frame(self) -> bool:
+    def frame(self) -> bool:  # noqa: C901 - to split (#11)
         """Run one frame; True once the program has ended."""
         if self.ended:
             return True
@@ -190,7 +190,7 @@ class Scheduler:
             except RecursionError:
                 self.report(ScriptRuntimeError(t.where.line, t.where.col, "Call depth exceeded"))
                 return self._end()
-            except Exception as e:  # noqa: BLE001 - an interpreter bug must not take the cell down
+            except Exception as e:
                 log.exception("urscript: internal error in thread %s", t.name)
                 self.report(ScriptRuntimeError(t.where.line, t.where.col,
                                                f"urhil internal error: {type(e).__name__}: {e}"))
@@ -219,7 +219,7 @@ class Scheduler:
         self.current = t
         try:
             t.gen.close()  # runs the thread's finally blocks (motion owner, depth)
-        except Exception:  # noqa: BLE001
+        except Exception:
             log.exception("urscript: error while killing thread %s", t.name)
         finally:
             self.current = prev
@@ -290,7 +290,7 @@ class Interpreter:
             return None, [exception_message(e)]
         except RecursionError:
             return None, [RuntimeExceptionMessage(1, 1, "syntax_error_on_line:1::")]
-        except Exception as e:  # noqa: BLE001 - never a traceback for a bad program
+        except Exception as e:
             log.exception("urscript: internal compile error")
             return None, [RuntimeExceptionMessage(1, 1, f"urhil internal error: {type(e).__name__}: {e}")]
 
@@ -389,7 +389,7 @@ class Interpreter:
             report(e)
         except RecursionError:
             out.append(RuntimeExceptionMessage(1, 1, "Call depth exceeded"))
-        except Exception as e:  # noqa: BLE001
+        except Exception as e:
             log.exception("urscript: internal error in secondary program")
             out.append(RuntimeExceptionMessage(1, 1, f"urhil internal error: {type(e).__name__}: {e}"))
         finally:

@@ -95,7 +95,7 @@ class _Parser:
         self.nesting -= 1
         return body
 
-    def statement(self, top: bool) -> ast.Stmt:
+    def statement(self, top: bool) -> ast.Stmt:  # noqa: C901 - to split (#11)
         t = self.tok
         k = t.kind
         if k == "def" or k == "thread" or k == "sec":

@@ -191,7 +191,7 @@ class ScriptSockets:
         t = fnum(timeout)
         return math.inf if t <= 0.0 else frames_for(t, self.step_time)
 
-    def _wait(self, s: _Sock | None, ready, timeout: Value) -> Gen:  # noqa: ANN001
+    def _wait(self, s: _Sock | None, ready, timeout: Value) -> Gen:
         """Wait until ``ready(s)`` gives a result (not None), the peer closes or the timeout."""
         if s is None:
             return None
@@ -372,11 +372,11 @@ class ScriptSockets:
         return self._send(socket_name, bytes([_int(value) & 0xFF]))
 
     @builtin()
-    def socket_send_string(self, str: Value, socket_name: Value = "socket_0") -> bool:  # noqa: A002
+    def socket_send_string(self, str: Value, socket_name: Value = "socket_0") -> bool:
         return self._send(socket_name, _text(str))
 
     @builtin()
-    def socket_send_line(self, str: Value, socket_name: Value = "socket_0") -> bool:  # noqa: A002
+    def socket_send_line(self, str: Value, socket_name: Value = "socket_0") -> bool:
         return self._send(socket_name, _text(str) + b"\n")
 
     @builtin()

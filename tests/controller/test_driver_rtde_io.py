@@ -50,7 +50,7 @@ class FakeController(threading.Thread):
                     pass
         self.ls.close()
 
-    def serve(self, conn: socket.socket) -> None:
+    def serve(self, conn: socket.socket) -> None:  # noqa: C901 - to split (#11)
         proto, out_names, buf, streaming, sent = 1, [], b"", False, 0
         conn.settimeout(0.004)
         while not self.stop.is_set():
@@ -116,7 +116,7 @@ class FakeController(threading.Thread):
 def fake():
     fakes: list[FakeController] = []
 
-    def make(**kw) -> FakeController:  # noqa: ANN003
+    def make(**kw) -> FakeController:
         f = FakeController(**kw)
         f.start()
         fakes.append(f)

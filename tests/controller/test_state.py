@@ -9,7 +9,7 @@ from urhil.controller.hal.base import ArmState
 from urhil.controller.state import ClockEstimator, StateSync
 
 
-def state(arm: str, seq: int, tau: float, host: float, q: float, qd: float = 0.0, **kw) -> ArmState:  # noqa: ANN003
+def state(arm: str, seq: int, tau: float, host: float, q: float, qd: float = 0.0, **kw) -> ArmState:
     return ArmState(arm, seq, tau, host, np.full(6, q), np.full(6, qd), np.full(6, q), kw.get("robot_mode", 7),
                     kw.get("safety_mode", 1), 2, kw.get("bits", 0), 1.0)
 

@@ -25,7 +25,7 @@ class FakeBackend:
         self.log.append(self.name)
 
 
-def cell(**right_kw):  # noqa: ANN003, ANN201
+def cell(**right_kw):
     log: list[str] = []
     bs = [FakeBackend("left", log), FakeBackend("right", log)]
     sync = StateSync(["left", "right"], [0.002, 0.002])

@@ -54,8 +54,8 @@ def free_port_base(n: int = 8) -> int:
     raise RuntimeError("no free port range")
 
 
-def controller_for(emu, model: str, backend: str = "own", lockstep: bool = False,  # noqa: ANN001
-                   **kw) -> DualArmController:  # noqa: ANN003
+def controller_for(emu, model: str, backend: str = "own", lockstep: bool = False,
+                   **kw) -> DualArmController:
     base = free_port_base()
     kin = CellKinematics(dual_cell(model))
     bs = [make_backend(backend, name, emu.endpoints[name], index=i, reverse_base=base, lockstep=lockstep)
@@ -63,8 +63,8 @@ def controller_for(emu, model: str, backend: str = "own", lockstep: bool = False
     return DualArmController(bs, kin, lockstep=lockstep, emulated=True, auto_unlock=True, record=True, **kw)
 
 
-def carry_with_protective_stop(c: DualArmController, emu, task: CarryTask, arm: str,  # noqa: ANN001
-                               after: float = 0.6, **carry_kw):  # noqa: ANN003, ANN201
+def carry_with_protective_stop(c: DualArmController, emu, task: CarryTask, arm: str,
+                               after: float = 0.6, **carry_kw):
     """The standard carry with a protective stop on ``arm`` once the trajectory passes ``after``
     seconds (injected through the emulator's control endpoint, off the loop's thread); returns
     the CarryResult after asserting the supervisor named that arm and kind first."""
@@ -85,8 +85,8 @@ def carry_with_protective_stop(c: DualArmController, emu, task: CarryTask, arm: 
     return res
 
 
-def carry_with_fault(c: DualArmController, task: CarryTask, arm: str, inject, label: str,  # noqa: ANN001
-                     after: float = 0.6, **carry_kw):  # noqa: ANN003, ANN201
+def carry_with_fault(c: DualArmController, task: CarryTask, arm: str, inject, label: str,
+                     after: float = 0.6, **carry_kw):
     """The standard carry with ``inject()`` called (off the loop's thread: an HTTP call must not
     block it) once the trajectory passes ``after`` s. Returns (CarryResult, host time of the
     injection, the fault this caused: the first on ``arm`` after it). A busy host can make the

@@ -301,7 +301,7 @@ class StreamWatch:
                 ptype, payload = c.recv(timeout=30.0)
                 if ptype == ord("U"):
                     self.samples.append((time.monotonic(), struct.unpack_from(">d", payload, 1)[0]))
-        except BaseException as e:  # noqa: BLE001 - reported by the test thread
+        except BaseException as e:
             if not self._stop.is_set():
                 self.error = e
 

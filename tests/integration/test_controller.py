@@ -19,7 +19,7 @@ from tests.integration.controller_cell import (
 )
 
 
-def start(start_emulator, model: str, *extra: str):  # noqa: ANN001, ANN201
+def start(start_emulator, model: str, *extra: str):
     emu = start_emulator("--model", model, "--boot", "running", *extra)
     return emu
 

@@ -15,7 +15,7 @@ from tests.integration.controller_cell import free_port_base
 from urhil.cli.control import HOME
 
 
-def cell_file(tmp_path: Path, emu, backend: str = "own") -> Path:  # noqa: ANN001
+def cell_file(tmp_path: Path, emu, backend: str = "own") -> Path:
     f = tmp_path / "cell.yaml"
     f.write_text(
         f"model: ur10e\nbackend: {backend}\nemulated: true\nauto_unlock: true\n"

@@ -23,7 +23,7 @@ MODELS = ["ur10e", "ur10"]
 START_CYCLES = 3  # both arms start within this many control cycles (one cell clock, two RTDE writes)
 
 
-def forwarded(start_emulator, model: str):  # noqa: ANN001, ANN201
+def forwarded(start_emulator, model: str):
     """An emulated cell, a forwarding controller on it, and every state its backends deliver."""
     emu = start_emulator("--model", model, "--boot", "running")
     # stale_after: a shared, loaded host delays packages by 40 ms+ now and then (not tested here)
@@ -35,7 +35,7 @@ def forwarded(start_emulator, model: str):  # noqa: ANN001, ANN201
     return emu, c, states
 
 
-def target_vs_plan(c, states, run, arm: int) -> list[tuple[float, float]]:  # noqa: ANN001
+def target_vs_plan(c, states, run, arm: int) -> list[tuple[float, float]]:
     """(controller time, |RTDE target_q - its prediction|) of every state of ``arm`` during a
     forwarded run, up to the last waypoint. Prediction: the targets forward.robot_targets
     says the robot program computes (from its target at the start), through the emulator's own
@@ -94,7 +94,7 @@ def test_forwarded_carry_keeps_the_relative_pose(start_emulator, model: str) -> 
         c.close()
 
 
-def departure_cycles(c, states, run, arm: int, after: float) -> float | None:  # noqa: ANN001
+def departure_cycles(c, states, run, arm: int, after: float) -> float | None:
     """Cycles from controller time ``after`` to the first state of ``arm`` whose target left the
     forwarded interpolation (the program's stop); None if it never did."""
     for t, e in target_vs_plan(c, states, run, arm):

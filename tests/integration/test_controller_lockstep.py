@@ -34,7 +34,7 @@ def test_coordinated_carry_accuracy_in_lockstep(start_emulator, speed: float) ->
         c.close()
 
 
-def _lockstep_run(start_emulator, model: str):  # noqa: ANN001, ANN202
+def _lockstep_run(start_emulator, model: str):
     emu = start_emulator("--model", model, "--boot", "running", "--clock", "lockstep")
     c = controller_for(emu, model, lockstep=True, lockstep_start=75.0)
     c.connect()

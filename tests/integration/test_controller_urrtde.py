@@ -14,7 +14,7 @@ from tests.integration.controller_cell import UR_RTDE_P95, controller_for, relat
 pytest.importorskip("rtde_control")
 
 
-def stream_lag(emu, c, run, arm: int) -> tuple[int, float]:  # noqa: ANN001
+def stream_lag(emu, c, run, arm: int) -> tuple[int, float]:
     """Cycles by which arm's physics follows its commands over a run (the lag with the least
     median joint residual), and that residual (rad)."""
     dt = c.period

@@ -88,7 +88,7 @@ def test_fault_mid_carry_on_ur_rtde(start_emulator, fault: str, arm: str, model:
         c.close()
 
 
-def _ur_rtde_cell(start_emulator):  # noqa: ANN001, ANN202
+def _ur_rtde_cell(start_emulator):
     """A fresh UR10e cell and a connected controller on the ur_rtde backend."""
     emu = start_emulator("--model", "ur10e", "--boot", "running")
     c = controller_for(emu, "ur10e", backend="ur_rtde", stale_after=0.25)

@@ -27,7 +27,7 @@ from urhil.controller.driver.primary_codec import KeyMessage, TextMessage
 from urhil.emulator.process import free_ports
 
 
-def cell(start_emulator, model: str = "ur10e", boot: str = "running"):  # noqa: ANN001, ANN201
+def cell(start_emulator, model: str = "ur10e", boot: str = "running"):
     """Two arms at x = -0.5 and +0.5 on a loopback /24 the fixture leases (no other cell, in
     this process or another xdist worker, can take the same addresses)."""
     return start_emulator("--model", model, "--boot", boot)
@@ -100,7 +100,7 @@ def test_primary_sees_version_state_and_program_lifecycle(start_emulator) -> Non
 # ------------------------------------------------------------------------------- end to end (program)
 
 
-def drivers(emu, model_e: bool = True, **kw):  # noqa: ANN001, ANN003, ANN201
+def drivers(emu, model_e: bool = True, **kw):
     out = []
     for name, host in emu.endpoints.items():
         ports = ReversePorts(*free_ports(4))

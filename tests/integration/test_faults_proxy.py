@@ -53,7 +53,7 @@ def test_ur_rtde_through_the_proxy_with_latency_and_slicing(start_emulator, prox
         lease.release()
 
 
-def _through_the_proxy(emu, arm: str, PROXY: str, proxy_process) -> None:  # noqa: N803
+def _through_the_proxy(emu, arm: str, PROXY: str, proxy_process) -> None:
     ctl = proxy_process("--upstream", arm, "--listen", PROXY)
     r = rtde_receive.RTDEReceiveInterface(PROXY, 500.0)
     d = dashboard_client.DashboardClient(PROXY)

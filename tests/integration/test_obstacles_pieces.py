@@ -99,7 +99,7 @@ def test_lockstep_feed_takes_the_due_cloud_at_its_cycle_however_late_it_arrives(
     try:
         sensor.release.release(2)  # clouds 1 and 2: the grid is known
         end = time.monotonic() + 10
-        while len(feed._recent) < 2 and time.monotonic() < end:  # noqa: SLF001 - the feed's own view
+        while len(feed._recent) < 2 and time.monotonic() < end:
             time.sleep(0.01)
         taken = [feed.poll(2 * GRID_NS * 1e-9 + 0.02)]  # cloud 2 is due exactly now
         assert taken[0] is not None and taken[0].seq == 2
@@ -129,7 +129,7 @@ def test_lockstep_feed_gives_up_on_a_cloud_that_never_comes() -> None:
     try:
         sensor.release.release(2)
         end = time.monotonic() + 10
-        while len(feed._recent) < 2 and time.monotonic() < end:  # noqa: SLF001
+        while len(feed._recent) < 2 and time.monotonic() < end:
             time.sleep(0.01)
         t0 = time.monotonic()
         c = feed.poll(4 * GRID_NS * 1e-9 + 0.05)  # clouds 3 and 4 are due; neither comes
@@ -157,7 +157,7 @@ def test_real_time_feed_hands_every_cloud_on_as_it_arrives() -> None:
 
 # -- stop along the path, hooks ---------------------------------------------------------------------
 
-def _assert_stop(carry: Carry, traj, t: float, dt: float = 0.008) -> None:  # noqa: ANN001
+def _assert_stop(carry: Carry, traj, t: float, dt: float = 0.008) -> None:
     q0, qd0, _ = traj.sample(t - 1e-9)
     q1, qd1, _ = traj.sample(t)
     assert np.max(np.abs(q1 - q0)) < 1e-6 and np.max(np.abs(qd1 - qd0)) < 1e-4  # no jump
@@ -243,13 +243,13 @@ def test_targets_left_after_a_detour_and_after_a_stop(carry: Carry) -> None:
     traj, cp = carry_trajectory(carry.kin, task.q_start, targets, carry.limits)
     marks = [next(j for j, p in enumerate(cp.poses) if np.allclose(p, x, atol=1e-12)) for x in targets]
     late = RunResult(False, t_end=traj.duration * 0.9)
-    assert len(DualArmController._targets_left(traj, late, targets, marks)) == 1  # noqa: SLF001
+    assert len(DualArmController._targets_left(traj, late, targets, marks)) == 1
     plan = Plan("local", traj.duration * 0.3, None, None, None, 0, 0.0)
     late.detours = [plan]  # detoured before the middle target: both still to do
-    assert len(DualArmController._targets_left(traj, late, targets, marks)) == 2  # noqa: SLF001
+    assert len(DualArmController._targets_left(traj, late, targets, marks)) == 2
     stop = RunResult(False, t_end=traj.duration * 0.9, blocked=plan, t_blocked=traj.duration * 0.2)
-    assert len(DualArmController._targets_left(traj, stop, targets, marks)) == 2  # noqa: SLF001
-    assert len(DualArmController._targets_left(traj, RunResult(False, t_end=traj.duration * 0.9), targets,  # noqa: SLF001
+    assert len(DualArmController._targets_left(traj, stop, targets, marks)) == 2
+    assert len(DualArmController._targets_left(traj, RunResult(False, t_end=traj.duration * 0.9), targets,
                                                marks, detoured_from_start=True)) == 2
 
 

@@ -32,7 +32,7 @@ BOUND = 3e-4  # s, the issue's requirement on the pair's residual skew
 OFFSETS = {"left": -0.4, "right": 1.2346}  # s, clock_offset faults (whole ticks on the emulator)
 
 
-def record_states(c) -> list[ArmState]:  # noqa: ANN001
+def record_states(c) -> list[ArmState]:
     """Every state the controller's backends deliver, in arrival order (before connect())."""
     states: list[ArmState] = []
     for b in c.backends:
@@ -59,7 +59,7 @@ def physical_cycles(trace: Sequence[tuple[float, object]], taus: np.ndarray) -> 
     return np.interp(taus, stamps, np.arange(len(stamps), dtype=float))
 
 
-def live_residuals(emu, pairs: np.ndarray, period: float) -> tuple[np.ndarray, float]:  # noqa: ANN001
+def live_residuals(emu, pairs: np.ndarray, period: float) -> tuple[np.ndarray, float]:
     """The pairs' residual skews (s), and right's timestamp minus left's in one cell cycle."""
     traces = [emu.control.trace(a) for a in ("left", "right")]
     n = min(len(t) for t in traces)

@@ -43,7 +43,7 @@ class Cell:
     """An emulated cell booted running, with ur_rtde's control and receive interfaces on both arms
     (constructing a control interface uploads and starts its script: the costly part)."""
 
-    def __init__(self, emu, model: str) -> None:  # noqa: ANN001
+    def __init__(self, emu, model: str) -> None:
         self.emu, self.model = emu, model
         self.rate = 500.0 if model == "ur10e" else 125.0
         self.ctrl = {arm: rtde_control.RTDEControlInterface(h) for arm, h in emu.endpoints.items()}

@@ -45,7 +45,7 @@ def test_a_failing_oracle_fails_the_report(monkeypatch: pytest.MonkeyPatch) -> N
     from urhil.scenarios import runner
     from urhil.scenarios.base import Oracle
 
-    def boom(rec) -> Verdict:  # noqa: ANN001
+    def boom(rec) -> Verdict:
         raise RuntimeError("no trace")
 
     sc = Scenario("probe", "probe", (), (Oracle("passes", lambda r: Verdict(True, "1")),
@@ -66,7 +66,7 @@ def test_a_failing_oracle_fails_the_report(monkeypatch: pytest.MonkeyPatch) -> N
     assert "FAIL" in format_report(rep)
 
 
-def test_cli_lists_the_library_and_exits_nonzero_on_a_failed_oracle(capsys, monkeypatch) -> None:  # noqa: ANN001
+def test_cli_lists_the_library_and_exits_nonzero_on_a_failed_oracle(capsys, monkeypatch) -> None:
     from urhil.scenarios import runner
 
     from urhil.cli import main
@@ -77,7 +77,7 @@ def test_cli_lists_the_library_and_exits_nonzero_on_a_failed_oracle(capsys, monk
     assert main(["scenario", "run", "no_such_scenario"]) == 2
     seen = {}
 
-    def fake_run(sc, seed=0, record=None, viz=False, clock=None):  # noqa: ANN001, ANN202
+    def fake_run(sc, seed=0, record=None, viz=False, clock=None):
         seen.update(name=sc.name, seed=seed, record=record)
         return {"scenario": sc.name, "seed": seed, "passed": seed == 0, "wall_s": 0.1, "error": None,
                 "faults": [], "recoveries": 0, "oracles": [{"name": "o", "ok": seed == 0, "figure": "f"}]}

@@ -30,7 +30,7 @@ def _replay(sc: Scenario, seed: int) -> tuple[dict[str, np.ndarray], np.ndarray,
     return traces, cmds, [(f.arm, f.kind, f.news_tctrl) for f in rec.faults]
 
 
-def _same(a, b) -> None:  # noqa: ANN001
+def _same(a, b) -> None:
     (ta, ca, fa), (tb, cb, fb) = a, b
     assert fa == fb
     assert ca.shape == cb.shape and np.array_equal(ca, cb), "command logs differ"

@@ -36,16 +36,16 @@ class Rig:
             a._emit = lambda m, emit=emit, log=self.log[a.name]: (log.append(m), emit(m))  # type: ignore[method-assign]
 
     @property
-    def arm(self):  # noqa: ANN201
+    def arm(self):
         return self.arms[0]
 
-    def texts(self, arm=None) -> list[str]:  # noqa: ANN001
+    def texts(self, arm=None) -> list[str]:
         return [m.text for m in self.log[(arm or self.arm).name] if isinstance(m, TextMessage)]
 
-    def errors(self, arm=None) -> list[RuntimeExceptionMessage]:  # noqa: ANN001
+    def errors(self, arm=None) -> list[RuntimeExceptionMessage]:
         return [m for m in self.log[(arm or self.arm).name] if isinstance(m, RuntimeExceptionMessage)]
 
-    def until(self, pred, limit: int, what: str) -> int:  # noqa: ANN001
+    def until(self, pred, limit: int, what: str) -> int:
         for n in range(limit):
             if pred():
                 return n
@@ -82,7 +82,7 @@ class RTDEControl:
 
 
 @pytest.fixture(params=list(MODELS))
-def rtde(request, rtde_scripts: dict[str, str]) -> RTDEControl:  # noqa: ANN001
+def rtde(request, rtde_scripts: dict[str, str]) -> RTDEControl:
     return RTDEControl(Rig(MODELS[request.param]), rtde_scripts[request.param])
 
 
@@ -471,7 +471,7 @@ def test_per_cycle_cost_two_arms(rtde_scripts: dict[str, str], version: str) -> 
         ctl[i] = RTDEControl(sub, rtde_scripts[version])  # type: ignore[call-overload]
         step = it.step
 
-        def timed(step=step) -> bool:  # noqa: ANN001
+        def timed(step=step) -> bool:
             t0 = time.perf_counter_ns()
             r = step()
             samples.append(time.perf_counter_ns() - t0)

@@ -70,7 +70,7 @@ def _ref_truth(v: object) -> bool:
     raise RefError("type")
 
 
-def ref_eval(t: object) -> Any:
+def ref_eval(t: object) -> Any:  # noqa: C901 - to split (#11)
     if isinstance(t, Lit):
         return t.value
     if isinstance(t, Un):

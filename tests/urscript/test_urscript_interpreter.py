@@ -23,20 +23,20 @@ class FakeHost:
         self.thread_ends: list[str] = []
 
     @builtin()
-    def textmsg(self, s1, s2=""):  # noqa: ANN001, ANN201
+    def textmsg(self, s1, s2=""):
         self.messages.append(TextMessage(to_str(s1) + to_str(s2)))
 
     @builtin()
-    def frame_no(self):  # noqa: ANN201
+    def frame_no(self):
         return self.frames
 
-    def builtins(self):  # noqa: ANN201
+    def builtins(self):
         return {**pure_builtins(self.step_time), **collect_builtins(self)}
 
-    def emit(self, m) -> None:  # noqa: ANN001
+    def emit(self, m) -> None:
         self.messages.append(m)
 
-    def begin(self, program) -> None:  # noqa: ANN001
+    def begin(self, program) -> None:
         pass
 
     def frame(self) -> None:
@@ -45,7 +45,7 @@ class FakeHost:
     def end(self) -> None:
         self.ended += 1
 
-    def thread_ended(self, t) -> None:  # noqa: ANN001
+    def thread_ended(self, t) -> None:
         self.thread_ends.append(t.name)
 
     @property

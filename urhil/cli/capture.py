@@ -61,9 +61,9 @@ def _dump(args: argparse.Namespace) -> int:
     req = urllib.request.Request(args.control.rstrip("/") + "/capture/dump", data=body,
                                  method="POST", headers={"Content-Type": "application/json"})
     try:
-        with urllib.request.urlopen(req, timeout=60) as r:  # noqa: S310 - a loopback URL
+        with urllib.request.urlopen(req, timeout=60) as r:
             reply = json.loads(r.read())
-    except Exception as e:  # noqa: BLE001 - reported to the user
+    except Exception as e:
         print(f"urhil capture dump: {e}", file=sys.stderr)
         return 1
     print(json.dumps(reply))

@@ -45,7 +45,7 @@ class Console(cmd.Cmd):
     intro = "urhil console: 'help' lists the commands, 'quit' leaves."
     prompt = "urhil> "
 
-    def __init__(self, client: ControlClient, stdin=None, stdout=None) -> None:  # noqa: ANN001
+    def __init__(self, client: ControlClient, stdin=None, stdout=None) -> None:
         super().__init__(stdin=stdin, stdout=stdout)
         self.client = client
         if stdin is not None:
@@ -125,17 +125,17 @@ class Console(cmd.Cmd):
         """quit: leave the console (the cell keeps running)."""
         return True
 
-    do_EOF = do_quit  # noqa: N815
+    do_EOF = do_quit
 
 
-def register(subparsers) -> None:  # noqa: ANN001
+def register(subparsers) -> None:
     p = subparsers.add_parser("console", help="attach to a running cell: faults by name, live status")
     p.add_argument("--control", default=None, help="the cell's control endpoint (default $URHIL_CONTROL "
                                                    "or http://127.0.0.1:8474)")
     p.set_defaults(func=_main)
 
 
-def _main(args) -> int:  # noqa: ANN001
+def _main(args) -> int:
     import os
 
     url = args.control or os.environ.get("URHIL_CONTROL") or "http://127.0.0.1:8474"

@@ -60,7 +60,7 @@ def _client(args: argparse.Namespace):
     return ControlClient(args.control or os.environ.get("URHIL_CONTROL") or DEFAULT_CONTROL)
 
 
-def _fault(args: argparse.Namespace) -> int:
+def _fault(args: argparse.Namespace) -> int:  # noqa: C901 - to split (#11)
     from urhil.emulator.control_client import ControlError
 
     try:

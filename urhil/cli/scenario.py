@@ -7,7 +7,7 @@ import json
 import sys
 
 
-def _list(args: argparse.Namespace) -> int:  # noqa: ARG001
+def _list(args: argparse.Namespace) -> int:
     from urhil.scenarios.library import all_scenarios
 
     scs = all_scenarios()
