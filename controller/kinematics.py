@@ -306,7 +306,3 @@ def nearest_solution(sols: Sequence[Array], q_ref: Array, q_min: Array, q_max: A
         return None
     return np.take_along_axis(cand, pick[None], axis=0)[0][i].copy()
 
-
-def joint_jump(q_a: Array, q_b: Array) -> float:
-    """Largest single-joint change between two configurations (rad): the jump measure."""
-    return float(np.max(np.abs(np.asarray(q_b) - np.asarray(q_a))))

@@ -423,7 +423,3 @@ def _percentiles(values, scale: float) -> dict[str, float | None]:
     return {"median": v[len(v) // 2] * scale, "p99": v[int(len(v) * 0.99)] * scale,
             "max": v[-1] * scale, "samples": len(v)}
 
-
-def max_abs(a: tuple[float, ...], b: tuple[float, ...]) -> float:
-    return float(np.max(np.abs(np.subtract(a, b))))
-

@@ -199,16 +199,6 @@ class DashboardClient:
                                    f"after {timeout} s")
             time.sleep(poll)
 
-    def wait_program_state(self, state: ProgramState, timeout: float, poll: float = 0.1) -> str:
-        deadline = time.monotonic() + timeout
-        while True:
-            got, name = self.program_state()
-            if got is state:
-                return name
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"{self.host}: program {got.name}, not {state.name} after {timeout} s")
-            time.sleep(poll)
-
     def power_up(self, timeout: float = 30.0, poll: float = 0.1) -> RobotMode:
         """POWER_OFF / IDLE -> RUNNING (power on, wait IDLE, brake release, wait RUNNING)."""
         deadline = time.monotonic() + timeout

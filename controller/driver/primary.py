@@ -27,7 +27,6 @@ from urhil.controller.driver.primary_codec import (
     RuntimeException,
     State,
     VersionMessage,
-    encode_keyword,
     encode_script,
     program_name,
 )
@@ -190,9 +189,6 @@ class PrimaryClient:
 
     def send_script(self, text: str) -> None:
         self._send(encode_script(text))
-
-    def send_keyword(self, keyword: str) -> None:
-        self._send(encode_keyword(keyword))
 
     def send_program_and_wait_started(self, text: str, name: str | None = None,
                                       timeout: float = 2.0) -> KeyMessage:

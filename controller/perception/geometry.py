@@ -190,7 +190,3 @@ def point_segment_distance2(points: Array, seg: Array) -> Array:
     d2 = pp - 2.0 * (p @ a.T) + np.einsum("kd,kd->k", a, a)[None] - 2.0 * t * pa + t * t * ll[None]
     return np.maximum(d2, 0.0)
 
-
-def point_segment_distance(points: Array, seg: Array) -> Array:
-    """(N, K): distance of each point (N, 3) to each segment (K, 2, 3)."""
-    return np.sqrt(point_segment_distance2(points, seg))

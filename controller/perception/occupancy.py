@@ -26,7 +26,6 @@ region's bounds, multiples of the resolution, fall on voxel faces.
 
 from __future__ import annotations
 
-import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -192,6 +191,3 @@ def voxel_boxes(snapshot: MapSnapshot) -> Array:
         return np.zeros((0, 4))
     return np.array(snapshot.octree.toBoxes())[:, :4]
 
-
-def half_diagonal(res: float) -> float:
-    return 0.5 * math.sqrt(3.0) * res

@@ -212,9 +212,6 @@ class FaultManager:
     def get_log(self, since: int = 0) -> builtins.list[dict[str, Any]]:
         return self.host.call(lambda: [e for e in self.log if e["seq"] >= since])
 
-    def set_seed(self, seed: int) -> None:
-        self.host.call(lambda: setattr(self, "seed", int(seed)))
-
     def api(self, method: str, parts: builtins.list[str], body: dict, query: dict) -> Any:  # noqa: C901 - to split (#11)
         """``/faults`` routes of the control endpoint (already on the loop thread)."""
         rest = parts[1:]

@@ -192,9 +192,6 @@ class InputClaims:
     def __init__(self) -> None:
         self._owner: dict[str, object] = {}
 
-    def owner_of(self, name: str) -> object | None:
-        return self._owner.get(name)
-
     def is_free_for(self, owner: object, name: str) -> bool:
         current = self._owner.get(name)
         return current is None or current is owner

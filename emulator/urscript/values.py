@@ -73,11 +73,6 @@ def type_name(v: Value) -> str:
     return _TYPE_NAMES.get(type(v), type(v).__name__)
 
 
-def is_number(v: Value) -> bool:
-    t = type(v)
-    return t is int or t is float
-
-
 def copy_value(v: Value) -> Value:
     """Copy for by-value semantics: lists, poses and matrices are copied on assignment and calls."""
     t = type(v)

@@ -121,9 +121,6 @@ class CellRecorder:
             t = np.asarray(reference, dtype=float)
             self._hold = (t[:3, :3].copy(), t[:3, 3].copy())
 
-    def release_relative_pose(self) -> None:
-        self._hold = "release"
-
     def flush(self) -> None:
         """Send the buffered frames now (on the cell's thread, or once it is detached)."""
         self._flush()
