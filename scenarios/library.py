@@ -9,6 +9,9 @@ continuous, the healthy arm's RTDE stream without a gap, no collision.
 
 from __future__ import annotations
 
+from urhil.controller.driver.robot_program import ProgramConfig
+from urhil.emulator.arm.arm import ESTOP_DECEL, STOP_DECEL
+from urhil.emulator.arm.script_host import DEFAULT_STOP_DECEL
 from urhil.scenarios import oracles as o
 from urhil.scenarios import scene_oracles as so
 from urhil.scenarios.base import Scenario
@@ -35,19 +38,36 @@ def all_scenarios() -> list[Scenario]:
 
 
 CMD_SOCKET = "socket:urhil_cmd"  # the robot program's command socket (controller/driver/urhil_control.script)
-STOP_MS = 600.0  # both arms at rest this soon after the news (noisy shared machine: loose)
-REL_MM, REL_DEG = 3.0, 0.6  # mm, deg: the clean carry keeps < 1 mm / 0.1 deg on an idle machine, up to
-# 2.6 mm / 0.57 deg on this loaded one
+
+# Bounds. The scenarios run on the lockstep clock: every figure is in controller time and the same
+# on any host (they replay bit for bit), so the bounds are tight: a little above the figure the
+# run meets (the measured figure is in each comment), far below what a regression costs. On the
+# real-time clock (``--clock realtime``, not run by the tests) the host's stalls add to every
+# figure: the second, loose value of each bound is that clock's.
+#
+# mm, deg: relative pose of the TCPs over the completed carry runs; lockstep 0.268-0.305 mm /
+# 0.030-0.066 deg (a stream a cycle out of step adds 0.5 mm at 0.25 m/s); real time on a loaded
+# host up to 2.6 mm / 0.57 deg.
+REL_MM, REL_DEG = 0.4, 0.08
+REL_REALTIME = (3.0, 0.6)
+# Both arms stopped after the news: within each arm's braking time plus one cycle (lockstep; see
+# oracles.both_stopped_within), from the deceleration of the stop it gets (rad/s², leading joint):
+HOLD = ProgramConfig().stop_acc  # the robot program's stopj: the controller's hold, its read timeout
+ENDED = DEFAULT_STOP_DECEL  # the motion of a program that ended (a runtime exception)
+PROTECTIVE = STOP_DECEL  # a protective (category 2) stop
+ESTOP = ESTOP_DECEL  # an emergency (category 1) stop
+STOP_MS = 600.0  # real time: at rest this soon after the news (a loaded host's stalls add to it)
 
 
 def other(arm: str) -> str:
     return "right" if arm == "left" else "left"
 
 
-def stop_and_recover(arm: str, kinds: set[str], *, healthy_stream: bool = True, stop_ms: float = STOP_MS,
+def stop_and_recover(arm: str, kinds: set[str], decel: dict[str, float], *, healthy_stream: bool = True,
                      kind: str | None = None) -> tuple[o.Oracle, ...]:
-    out = [o.fault_reported(arm, kinds), o.both_stopped_within(stop_ms), o.task_completed(min_recoveries=1),
-           o.relative_pose_error(REL_MM, REL_DEG), o.within_limits(), o.commands_continuous(), o.no_collision()]
+    out = [o.fault_reported(arm, kinds), o.both_stopped_within(STOP_MS, decel=decel),
+           o.task_completed(min_recoveries=1), o.relative_pose_error(REL_MM, REL_DEG, realtime=REL_REALTIME),
+           o.within_limits(), o.commands_continuous(), o.no_collision()]
     if healthy_stream:
         out.append(o.stream_no_gap(other(arm)))
     if kind:
@@ -57,13 +77,18 @@ def stop_and_recover(arm: str, kinds: set[str], *, healthy_stream: bool = True, 
 
 def undisturbed(kind: str, *, arms: tuple[str, ...] = ("left", "right"), rel_mm: float = REL_MM,
                 rel_deg: float = REL_DEG) -> tuple[o.Oracle, ...]:
-    return (o.fault_injected(kind), o.no_fault(), o.task_completed(), o.relative_pose_error(rel_mm, rel_deg),
+    return (o.fault_injected(kind), o.no_fault(), o.task_completed(),
+            o.relative_pose_error(rel_mm, rel_deg, realtime=REL_REALTIME),
             o.within_limits(), o.commands_continuous(), o.no_collision(), *(o.stream_no_gap(a) for a in arms))
 
 
-# mm, deg: relative pose through a protective stop (held, not followed: 8-10 mm); 0.43-0.74 mm /
-# 0.07 deg in lockstep, up to 1.1 mm / 0.22 deg in real time on a loaded host
-STOP_KEPT_MM, STOP_KEPT_DEG = 1.5, REL_DEG
+# mm, deg: relative pose through a protective stop (held, not followed: 8-10 mm); lockstep UR10e
+# 0.430-0.451 mm / 0.067 deg, UR10 0.740 mm / 0.047 deg; real time up to 1.1 mm / 0.22 deg on a
+# loaded host. The healthy arm follows the stopped one to rest (no hold): it comes to rest no
+# later than a hold would have stopped it (lockstep 108-112 ms after the news, its last approach
+# at the follower's settle speed included; the stopped arm 64 ms).
+STOP_KEPT_MM, STOP_KEPT_DEG = 0.8, 0.08
+STOP_KEPT_REALTIME = (1.5, 0.6)
 
 for arm in ("left", "right"):
     register(Scenario(
@@ -72,16 +97,16 @@ for arm in ("left", "right"):
         "to rest at the relative pose (no regrasp), the lockout is waited out, unlocked, and the carry "
         "completes.",
         ({"kind": "protective_stop", "arm": arm},),
-        (*stop_and_recover(arm, {"protective_stop"}, kind="protective_stop"),
-         o.pose_kept_through_stop(STOP_KEPT_MM, STOP_KEPT_DEG)),
+        (*stop_and_recover(arm, {"protective_stop"}, {arm: PROTECTIVE, other(arm): HOLD}, kind="protective_stop"),
+         o.pose_kept_through_stop(STOP_KEPT_MM, STOP_KEPT_DEG, realtime=STOP_KEPT_REALTIME)),
         tags=("safety",)))
 
 register(Scenario(
     "protective_stop_left_cb3",
     "Protective stop on the left arm of a UR10 (CB3, 125 Hz) cell mid-carry: as on the e-Series.",
     ({"kind": "protective_stop", "arm": "left"},),
-    (*stop_and_recover("left", {"protective_stop"}, kind="protective_stop"),
-     o.pose_kept_through_stop(STOP_KEPT_MM, STOP_KEPT_DEG)),
+    (*stop_and_recover("left", {"protective_stop"}, dict(left=PROTECTIVE, right=HOLD), kind="protective_stop"),
+     o.pose_kept_through_stop(STOP_KEPT_MM, STOP_KEPT_DEG, realtime=STOP_KEPT_REALTIME)),
     model="ur10", tags=("safety",)))
 
 register(Scenario(
@@ -92,7 +117,7 @@ register(Scenario(
     "the carry completes.",
     ({"kind": "robot_estop", "arm": "right", "duration": 1.0},),
     stop_and_recover("right", {"emergency_stop", "control_link", "program", "robot_mode", "command"},
-                     kind="robot_estop"),
+                     dict(left=HOLD, right=ESTOP), kind="robot_estop"),
     tags=("safety",)))
 
 register(Scenario(
@@ -113,7 +138,8 @@ register(Scenario(
     "waits for both arms' states); a robot program's 100 ms read timeout (either arm's) or the 200 ms "
     "stale limit stops the carry, the other arm is held; the carry completes after recovery.",
     ({"kind": "drop", "arm": "left", "channel": "rtde", "direction": "from_arm", "p": 1.0, "duration": 0.5},),
-    (*stop_and_recover("*", {"stale", "control_link", "program"}, healthy_stream=False, kind="drop"),
+    (*stop_and_recover("*", {"stale", "control_link", "program"}, dict(left=HOLD, right=HOLD),
+                       healthy_stream=False, kind="drop"),
      o.stream_no_gap("right")),
     tags=("network",)))
 
@@ -122,8 +148,9 @@ register(Scenario(
     "A 10 ms burst (5 packages) of the right arm's RTDE output lost: below the supervisor's stale limit "
     "the carry goes on undisturbed, the relative pose kept.",
     ({"kind": "drop", "arm": "right", "channel": "rtde", "direction": "from_arm", "p": 1.0, "duration": 0.01},),
-    (o.fault_injected("drop"), o.no_fault(), o.task_completed(), o.relative_pose_error(REL_MM, REL_DEG),
-     o.within_limits(), o.commands_continuous(), o.no_collision(), o.stream_no_gap("left")),
+    (o.fault_injected("drop"), o.no_fault(), o.task_completed(),
+     o.relative_pose_error(REL_MM, REL_DEG, realtime=REL_REALTIME), o.within_limits(), o.commands_continuous(),
+     o.no_collision(), o.stream_no_gap("left")),
     tags=("network",)))
 
 register(Scenario(
@@ -131,7 +158,7 @@ register(Scenario(
     "The left robot program's command socket stalls for 1 s: its read timeout stops that arm; the "
     "controller holds the right arm and completes the carry after restarting the program.",
     ({"kind": "stall", "arm": "left", "channel": CMD_SOCKET, "duration": 1.0},),
-    stop_and_recover("left", {"program", "control_link", "stale"}, kind="stall"),
+    stop_and_recover("left", {"program", "control_link", "stale"}, dict(left=HOLD, right=HOLD), kind="stall"),
     tags=("network",)))
 
 register(Scenario(
@@ -139,7 +166,7 @@ register(Scenario(
     "The right arm's RTDE connection is closed (FIN) mid-carry: both arms stop; the driver reconnects, "
     "the carry completes after recovery.",
     ({"kind": "disconnect", "arm": "right", "channel": "rtde", "mode": "fin"},),
-    stop_and_recover("right", {"rtde_link", "stale"}, kind="disconnect"),
+    stop_and_recover("right", {"rtde_link", "stale"}, dict(left=HOLD, right=HOLD), kind="disconnect"),
     tags=("network",)))
 
 register(Scenario(
@@ -150,8 +177,9 @@ register(Scenario(
     "only the healthy arm's stop is timed.)",
     ({"kind": "controller_restart", "arm": "left", "delay": 2.0},),
     (o.fault_reported("left", {"rtde_link", "stale", "control_link", "program", "command"}),
-     o.both_stopped_within(STOP_MS, arms=("right",)), o.task_completed(min_recoveries=1),
-     o.relative_pose_error(REL_MM, REL_DEG), o.within_limits(), o.commands_continuous(), o.no_collision(),
+     o.both_stopped_within(STOP_MS, arms=("right",), decel=dict(right=HOLD)), o.task_completed(min_recoveries=1),
+     o.relative_pose_error(REL_MM, REL_DEG, realtime=REL_REALTIME), o.within_limits(), o.commands_continuous(),
+     o.no_collision(),
      o.stream_no_gap("right"), o.fault_injected("controller_restart")),
     recover_timeout=20.0, tags=("controller",)))
 
@@ -162,8 +190,9 @@ register(Scenario(
     "within 2 s of the 2.5 s under drift); the carry runs undisturbed, the relative pose kept (the physics "
     "paired by cell cycle).",
     ({"kind": "clock_drift", "arm": "right", "ppm": 100000.0},),
-    (o.fault_injected("clock_drift"), o.no_fault(), o.task_completed(), o.relative_pose_error(REL_MM, REL_DEG),
-     o.within_limits(), o.commands_continuous(), o.no_collision(), o.stream_no_gap("left")),
+    (o.fault_injected("clock_drift"), o.no_fault(), o.task_completed(),
+     o.relative_pose_error(REL_MM, REL_DEG, realtime=REL_REALTIME), o.within_limits(), o.commands_continuous(),
+     o.no_collision(), o.stream_no_gap("left")),
     tcp_speed=0.1, tags=("clock",)))
 
 register(Scenario(
@@ -172,7 +201,9 @@ register(Scenario(
     "of its pace; the controller runs the trajectory of both arms at the slower arm's speed (slider x scaling, "
     "one time axis), so the relative pose holds.",
     ({"kind": "speed_slider", "arm": "right", "fraction": 0.25, "duration": 1.0},),
-    undisturbed("speed_slider"),
+    # The loop follows the reported speed at once, but the arm slowed in the cycle before its state
+    # said so: lockstep 1.636 mm / 0.180 deg (the controller's known one-cycle lag on the slider).
+    undisturbed("speed_slider", rel_mm=1.7, rel_deg=0.2),
     tags=("controller",)))
 
 register(Scenario(
@@ -180,7 +211,7 @@ register(Scenario(
     "A runtime exception stops the left arm's robot program mid-carry: the right arm is held, the program "
     "restarted, the carry completes.",
     ({"kind": "runtime_exception", "arm": "left"},),
-    stop_and_recover("left", {"program", "control_link"}, kind="runtime_exception"),
+    stop_and_recover("left", {"program", "control_link"}, dict(left=ENDED, right=HOLD), kind="runtime_exception"),
     tags=("controller",)))
 
 register(Scenario(
@@ -189,8 +220,10 @@ register(Scenario(
     "the primary interface), the arm stops, the controller holds the other arm and reports the fault "
     "(no recovery: the task is a single joint move).",
     (),
-    (o.collision_detected(), o.fault_reported("*", {"protective_stop"}), o.both_stopped_within(STOP_MS),
-     o.within_limits()),
+    # Arms in contact are no braking: the stopped arm's hold is re-latched where the contact pushes
+    # it every cycle (it relaxes instead of clamping). Lockstep: stopped 62-72 ms after the news.
+    (o.collision_detected(), o.fault_reported("*", {"protective_stop"}),
+     o.both_stopped_within(STOP_MS, lockstep_ms=80.0), o.within_limits()),
     task="collide", tags=("safety",)))
 
 
@@ -205,12 +238,16 @@ BOX = {"name": "box", "shape": "box", "size": [0.07, 0.07, 0.1], "pos": [0.0, -0
 PUSH_UP = {"name": "box", "waypoints": [{"t": 0.1, "pos": [0.0, -0.1, 0.2]}]}
 HELD_R = 0.03  # m: the carried object, a capsule between the TCPs (controller side only)
 CLEARANCE = 0.10  # m the arms keep from the box in the physics (the controller plans for 0.15 + 0.01)
+# mm, deg: relative pose over the carry runs, detours and stops along the path included; lockstep
+# (TODO measured)
+OBSTACLE_MM, OBSTACLE_DEG = 0.6, 0.15
 
 
 def obstacle_oracles(*, stops: tuple[int, int] = (0, 0), detours: int = 1) -> tuple[o.Oracle, ...]:
     out = [so.detoured(("local", "global"), detours)] if detours else []
     return (*out, so.obstacle_stops(*stops), o.no_fault(), o.task_completed(),
-            o.relative_pose_error(REL_MM, REL_DEG, stopped=True), o.within_limits(), o.commands_continuous(),
+            o.relative_pose_error(OBSTACLE_MM, OBSTACLE_DEG, stopped=True, realtime=REL_REALTIME), o.within_limits(),
+            o.commands_continuous(),
             o.no_collision(), so.min_clearance("box", CLEARANCE, HELD_R), o.stream_no_gap("left"),
             o.stream_no_gap("right"))
 
@@ -238,8 +275,9 @@ for name, model in (("obstacle_wall", "ur10e"), ("obstacle_wall_cb3", "ur10")):
         f"A wall lowered into the path of a 0.7 m carry ({model}) mid-carry, taken away 2 s later: no local "
         "detour passes it; the arms stop along the path keeping the relative pose (or take a global detour), "
         "wait while the path is blocked, re-plan from rest when it clears and finish, never touching it.",
-        (), (so.stopped_or_global(), o.no_fault(), o.task_completed(), o.relative_pose_error(REL_MM, REL_DEG, stopped=True),
-             o.within_limits(), o.commands_continuous(), o.no_collision(), so.min_clearance("box", CLEARANCE, HELD_R),
+        (), (so.stopped_or_global(), o.no_fault(), o.task_completed(),
+             o.relative_pose_error(OBSTACLE_MM, OBSTACLE_DEG, stopped=True, realtime=REL_REALTIME), o.within_limits(),
+             o.commands_continuous(), o.no_collision(), so.min_clearance("box", CLEARANCE, HELD_R),
              o.stream_no_gap("left"), o.stream_no_gap("right")),
         model=model, length=0.7, trigger=0.1, emulator_args=("--depth-sensor",), objects=(WALL,),
         pushes=(WALL_DOWN_UP,), obstacles={"held_radius": HELD_R}, tags=("obstacles",)))

@@ -8,7 +8,7 @@ view of it.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 
 import numpy as np
 from urhil.controller.motion import check
@@ -18,6 +18,10 @@ from urhil.scenarios.tasks import REST_SPEED, relative_errors
 
 COLLISION_CODE = 153
 HOLD_AFTER = 0.3  # s an arm must stay at rest after it stopped
+# rad/s, every joint: the braking is over (the lockstep stop oracle). Then the physics' position
+# servo settles the tracking lag the braking left, below 0.008 rad/s for some 80 ms more (at the
+# real-time oracle's REST_SPEED of 0.002 rad/s): not motion a stop must end.
+STOPPED_SPEED = 0.01
 
 
 def _first_fault(rec, arm: str | None = None) -> Fault | None:
@@ -50,58 +54,96 @@ def no_fault() -> Oracle:
     return Oracle("no supervisor fault", f)
 
 
-def rest_lag(trace: list[tuple[float, list[float]]], t_from: float, cycles: int | None, period: float) -> float | None:
-    """Seconds from the first sample at ``t_from`` until the arm is at rest for good, over the next
-    ``cycles`` samples (None: to the end). Counted in samples (one per cycle) rather than in the
-    trace's times, which a controller restart sets back and a clock drift stretches."""
+def rest_lag(trace: list[tuple[float, list[float]]], t_from: float, cycles: int | None, period: float,
+             speed: float = REST_SPEED) -> float | None:
+    """Seconds from the first sample at ``t_from`` until every joint stays below ``speed`` (rad/s),
+    over the next ``cycles`` samples (None: to the end). Counted in samples (one per cycle) rather
+    than in the trace's times, which a controller restart sets back and a clock drift stretches."""
     i0 = next((k for k, (t, _) in enumerate(trace) if t >= t_from), None)
     if i0 is None:
         return None
     q = np.array([s[1] for s in trace[i0:None if cycles is None else i0 + cycles + 1]])
     if len(q) < 3:
         return None
-    moving = np.nonzero(np.max(np.abs(np.diff(q, axis=0)), axis=1) / period > REST_SPEED)[0]
+    moving = np.nonzero(np.max(np.abs(np.diff(q, axis=0)), axis=1) / period > speed)[0]
     if len(moving) == 0:
         return 0.0
     k = int(moving[-1]) + 1
     return k * period if k < len(q) - 1 else None
 
 
-def both_stopped_within(ms: float, arms: tuple[str, ...] = ("left", "right")) -> Oracle:
-    """Both arms at rest (physics trace) within ``ms`` of the first fault's news, and staying at
-    rest for ``HOLD_AFTER`` s more (or until the next run started, if sooner)."""
+def speed_at(trace: list[tuple[float, list[float]]], t: float, period: float) -> float | None:
+    """The fastest joint's speed (rad/s) over the cycle that ends at the first sample at ``t``."""
+    i = next((k for k, (ts, _) in enumerate(trace) if ts >= t), None)
+    if i is None or i == 0:
+        return None
+    return float(np.max(np.abs(np.subtract(trace[i][1], trace[i - 1][1])))) / period
+
+
+def both_stopped_within(ms: float, arms: tuple[str, ...] = ("left", "right"),
+                        decel: Mapping[str, float] | None = None, lockstep_ms: float | None = None) -> Oracle:
+    """Both arms stopped (physics trace) soon after the first fault's news, and staying stopped
+    for ``HOLD_AFTER`` s more (or until the next run started, if sooner).
+
+    Lockstep (controller time: the same figure on any host), ``decel`` given: each arm's braking
+    is over (every joint below ``STOPPED_SPEED``) within its braking time plus one cycle, the
+    braking time being its fastest joint's speed at the news over ``decel[arm]``, the deceleration
+    of the stop that arm gets (rad/s²); ``lockstep_ms`` instead: within that many ms. Real time:
+    at rest (``REST_SPEED``) within ``ms`` of the news (the host's stalls add to it)."""
+    def bounds(rec, t_news: dict[str, float], period: float) -> dict[str, float]:
+        if not rec.lockstep:
+            return {a: ms * 1e-3 for a in arms}
+        if decel is None:
+            return {a: (lockstep_ms if lockstep_ms is not None else ms) * 1e-3 for a in arms}
+        out = {}
+        for arm in arms:
+            v = speed_at(rec.traces[arm], t_news[arm], period)
+            out[arm] = math.inf if v is None else v / decel[arm] + period
+        return out
+
     def f(rec) -> Verdict:
         x = _first_fault(rec)
         if x is None:
             return Verdict(False, "no fault to stop on")
         period = rec.c.period
-        lockstep = getattr(rec, "lockstep", False)  # lockstep: no host time, controller time throughout
+        lockstep = rec.lockstep  # lockstep: no host time, controller time throughout
         t0 = rec.news_ctrl(x) if lockstep else x.news_at
         nxt = [t for t in (rec.run_starts_ctrl if lockstep else rec.run_starts) if t > t0]
-        cycles = int((ms * 1e-3 + HOLD_AFTER) / period)  # the recovery may power up (brake release) later
-        if nxt:
-            cycles = min(cycles, int((nxt[0] - t0) / period))
+        t_news = {a: t0 if lockstep else rec.c.sync.clocks[k].to_ctrl(x.news_at)
+                  for k, a in enumerate(("left", "right")) if a in arms}
+        bound = bounds(rec, t_news, period)
+        speed = STOPPED_SPEED if lockstep else REST_SPEED
         lags = {}
-        for k, arm in enumerate(("left", "right")):
-            if arm not in arms:
-                continue
-            t_news = t0 if lockstep else rec.c.sync.clocks[k].to_ctrl(x.news_at)
-            t = rest_lag(rec.traces[arm], t_news, cycles, period)
-            lags[arm] = None if t is None else t * 1e3
-        worst = max((v for v in lags.values() if v is not None), default=math.inf)
-        ok = all(v is not None for v in lags.values()) and worst <= ms
-        fig = ", ".join(f"{a} {'moving' if v is None else f'{v:.0f} ms'}" for a, v in lags.items())
-        return Verdict(ok, f"at rest after the news: {fig} (bound {ms:.0f} ms)")
+        for arm in arms:
+            # the recovery may power up (brake release) later
+            cycles = int((min(bound[arm], 10.0) + HOLD_AFTER) / period)
+            if nxt:
+                cycles = min(cycles, int((nxt[0] - t0) / period))
+            t = rest_lag(rec.traces[arm], t_news[arm], cycles, period, speed)
+            lags[arm] = None if t is None else t
+        ok = all(v is not None and v <= bound[a] + 1e-9 for a, v in lags.items())
+        fig = ", ".join(f"{a} {'moving' if v is None else f'{v * 1e3:.0f} ms'} (bound {bound[a] * 1e3:.1f} ms)"
+                        for a, v in lags.items())
+        what = "braking over" if lockstep else "at rest"
+        return Verdict(ok, f"{what} after the news: {fig}")
 
     what = "both arms" if len(arms) == 2 else " and ".join(arms)
-    return Oracle(f"{what} stationary within {ms:.0f} ms", f)
+    how = "within their braking time + 1 cycle" if decel is not None else f"within {lockstep_ms or ms:.0f} ms"
+    return Oracle(f"{what} stopped {how}", f)
 
 
-def relative_pose_error(max_mm: float, max_deg: float, min_samples: int = 100, stopped: bool = False) -> Oracle:
+def _bound(rec, lockstep: tuple[float, float], realtime: tuple[float, float] | None) -> tuple[float, float]:
+    return lockstep if rec.lockstep or realtime is None else realtime
+
+
+def relative_pose_error(max_mm: float, max_deg: float, min_samples: int = 100, stopped: bool = False,
+                        realtime: tuple[float, float] | None = None) -> Oracle:
     """Physics relative pose error over every carry run that ran to its end (undisturbed motion;
     for faults that do not stop the carry, the motion under the fault); ``stopped``: also the runs
-    the controller itself stopped along the path (an obstacle), whose stop must keep the pose too."""
+    the controller itself stopped along the path (an obstacle), whose stop must keep the pose too.
+    ``realtime``: the (mm, deg) bound on the real-time clock, if not the lockstep one."""
     def f(rec) -> Verdict:
+        bound_mm, bound_deg = _bound(rec, (max_mm, max_deg), realtime)
         dps, drs = [], []
         for r in rec.runs:
             if (r.completed or (stopped and getattr(r, "blocked", None) is not None)) and r.label == "carry":
@@ -112,17 +154,19 @@ def relative_pose_error(max_mm: float, max_deg: float, min_samples: int = 100, s
             return Verdict(False, f"fewer than {min_samples} samples of a completed carry run")
         dp, dr = np.concatenate(dps), np.concatenate(drs)
         mm, deg = dp.max() * 1e3, math.degrees(dr.max())
-        return Verdict(mm < max_mm and deg < max_deg, f"max {mm:.3f} mm / {deg:.4f} deg over {len(dp)} samples "
-                       f"(bound {max_mm} mm / {max_deg} deg)")
+        return Verdict(mm < bound_mm and deg < bound_deg, f"max {mm:.3f} mm / {deg:.4f} deg over {len(dp)} "
+                       f"samples (bound {bound_mm} mm / {bound_deg} deg)")
 
     return Oracle(f"relative pose error < {max_mm} mm", f)
 
 
-def pose_kept_through_stop(max_mm: float, max_deg: float, window: float = 1.0) -> Oracle:
+def pose_kept_through_stop(max_mm: float, max_deg: float, window: float = 1.0,
+                           realtime: tuple[float, float] | None = None) -> Oracle:
     """Physics relative pose error from the last trajectory instant of the first run a fault
     stopped until ``window`` s later (both arms at rest by then; a protective stop's lockout
-    holds them there): a stop that keeps the grasp."""
+    holds them there): a stop that keeps the grasp. ``realtime``: as in relative_pose_error."""
     def f(rec) -> Verdict:
+        bound_mm, bound_deg = _bound(rec, (max_mm, max_deg), realtime)
         r = next((r for r in rec.runs if r.fault is not None and r.label == "carry" and r.cycles), None)
         if r is None:
             return Verdict(False, "no carry run was stopped by a fault")
@@ -131,8 +175,8 @@ def pose_kept_through_stop(max_mm: float, max_deg: float, window: float = 1.0) -
         if len(dp) < 10:
             return Verdict(False, f"only {len(dp)} samples through the stop")
         mm, deg = dp.max() * 1e3, math.degrees(dr.max())
-        return Verdict(mm < max_mm and deg < max_deg, f"through the stop max {mm:.3f} mm / {deg:.4f} deg, "
-                       f"at rest {dp[-1] * 1e3:.3f} mm (bound {max_mm} mm / {max_deg} deg)")
+        return Verdict(mm < bound_mm and deg < bound_deg, f"through the stop max {mm:.3f} mm / {deg:.4f} deg, "
+                       f"at rest {dp[-1] * 1e3:.3f} mm (bound {bound_mm} mm / {bound_deg} deg)")
 
     return Oracle(f"relative pose kept through the stop < {max_mm} mm", f)
 

@@ -1,44 +1,43 @@
-"""Suite-wide test policy: reruns for the real-time controller tests, and how the suite is
-spread over pytest-xdist workers (``.ci/run`` runs ``-n 2 --dist loadgroup
---no-loadscope-reorder``)."""
+"""Suite-wide test policy: how the suite is spread over pytest-xdist workers (``.ci/run`` runs
+``-n 2 --dist loadgroup --no-loadscope-reorder``). No test is rerun: a behaviour test gives the
+same verdict on an idle and on a loaded host (the lockstep clock), and the few real-time smoke
+tests assert only what holds on a loaded 2-core machine."""
 
 from __future__ import annotations
 
 import pytest
 
-# Tests that run a controller against an emulated cell on the real-time clock: they assert
-# behaviour (a stop within a bound, a continuous command stream, a relative pose held) under
-# real-time scheduling on a shared 2-core host, where a host stall of 100 ms now and then is a
-# fact of life. One rerun separates such a hiccup from a regression, which fails every run.
+# Tests that run a controller loop against an emulated cell on the real-time clock (the features
+# that have no lockstep: the ur_rtde backend, forwarded execution, the obstacle monitor's worker
+# thread, the demo, and one smoke test of the own backend's real-time path). They form one xdist
+# group, so one worker runs them one after the other: two 500 Hz loops and their emulators at once
+# would only make each other late. They assert completion, stops and recoveries, no timing.
 REALTIME_MODULES = (
-    "tests/integration/test_controller.py",
-    "tests/integration/test_controller_faults.py",
+    "tests/integration/test_controller_realtime.py",
     "tests/integration/test_controller_urrtde.py",
+    "tests/integration/test_controller_urrtde_faults.py",
     "tests/integration/test_controller_cli.py",
     "tests/integration/test_demo.py",
     "tests/integration/test_ur_rtde_control.py",
     "tests/integration/test_controller_forward.py",
-    "tests/integration/test_controller_urrtde_faults.py",
     "tests/integration/test_state_skew.py",
     "tests/integration/test_obstacles_realtime.py",
 )
 
-# Lockstep cells (the controller steps the emulator's clock): not timing-sensitive, CPU-bound, and
-# each test starts its own cell on leased addresses, so each test is a unit of work of its own,
-# spread over both workers beside the real-time group. The scenario library keeps the reruns:
-# some of its faults (a controller restart) act on the emulator's wall-clock side.
+# Lockstep cells (the controller steps the emulator's clock): CPU-bound, and each test starts its
+# own cell on leased addresses, so each test is a unit of work of its own, spread over both
+# workers beside the real-time group.
 SPREAD_MODULES = (
     "tests/scenarios/test_library.py",
     "tests/scenarios/test_obstacles.py",
     "tests/scenarios/test_replay.py",
+    "tests/integration/test_controller.py",
+    "tests/integration/test_controller_faults.py",
     "tests/integration/test_controller_lockstep.py",
 )
-RERUN_MODULES = REALTIME_MODULES + ("tests/scenarios/test_library.py",)
 
 # xdist groups (used by --dist loadgroup; without xdist the marks do nothing):
-# * the real-time controller modules form one group, so one worker runs them one after the
-#   other: two 500 Hz controller loops and their two emulators at once would oversubscribe two
-#   cores and turn host stalls into reruns. The other worker takes the rest meanwhile.
+# * the real-time modules form one group (above);
 # * each test of SPREAD_MODULES is a group of its own;
 # * every other module is a group of its own: a module-scoped emulator is started once, and
 #   the modules that serve a fixed loopback address (127.0.0.9 in tests/protocols, ...) never
@@ -73,29 +72,12 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         if hil:
             config.hook.pytest_deselected(items=hil)
             items[:] = [item for item in items if item not in hil]
-    reruns = config.pluginmanager.hasplugin("rerunfailures")
     for item in items:
         module = _module(item)
         realtime = module.endswith(REALTIME_MODULES)
         group = REALTIME_GROUP if realtime else item.nodeid if module.endswith(SPREAD_MODULES) else module
         item.add_marker(pytest.mark.xdist_group(group))
-        if module.endswith(RERUN_MODULES) and reruns:
-            item.add_marker(pytest.mark.flaky(reruns=2, reruns_delay=1))
     # The real-time group first (a stable sort: modules stay whole and in order), so that with
     # --no-loadscope-reorder one worker starts on it at once: it is the longest unit of work,
     # and started last it would run alone at the end.
     items.sort(key=lambda item: not _module(item).endswith(REALTIME_MODULES))
-
-
-def pytest_runtest_logreport(report: pytest.TestReport) -> None:
-    """Say why a test was rerun: pytest-rerunfailures names reruns (-rR) but drops their
-    failure, and a flake that passes on its rerun must still leave its reason in the CI log."""
-    import os
-    import sys
-
-    if report.outcome != "rerun" or report.longrepr is None or os.environ.get("PYTEST_XDIST_WORKER"):
-        return  # (an xdist worker's report is said once, by the controller that receives it)
-    lines = str(report.longrepr).splitlines()
-    why = [line for line in lines if line.startswith("E ")][:6] or lines[-4:]
-
-    sys.stderr.write(f"\nRERUN {report.nodeid} ({report.when}):\n" + "\n".join(why) + "\n")

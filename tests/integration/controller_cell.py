@@ -8,21 +8,19 @@ import socket
 import threading
 import time
 
+import numpy as np
 from urhil.controller.dual import DualArmController
 from urhil.controller.hal import make_backend
 from urhil.controller.kinematics import CellKinematics
 from urhil.controller.motion import check
 from urhil.controller.tasks import CarryTask, pose, standard_carry  # noqa: F401 - re-exported
 from urhil.models.cell import dual_cell
-from urhil.scenarios.tasks import relative_errors  # noqa: F401 - re-exported
+from urhil.scenarios.tasks import REST_SPEED, relative_errors  # noqa: F401 - re-exported
 
 MODELS = ["ur10e", "ur10"]
-
-# m: the 95th percentile of the relative pose error of a real-time carry on ur_rtde. Idle host
-# 0.25-0.34 mm; beside the other xdist worker's lockstep scenarios CI saw 1.03-1.20 mm (late
-# states: ur_rtde's receive interface shares the controller's process). A stream a cycle out of
-# step costs ~0.5 mm at 0.25 m/s, a held arm in a stop 8 mm: 1.5 mm still tells those apart.
-UR_RTDE_P95 = 1.5e-3
+# Faults a late host causes on the real-time clock: a state older than stale_after, a robot
+# program's 100 ms read timeout (its socket closes: control_link, or the program stopped).
+TIMING_FAULTS = {"stale", "program", "control_link"}
 
 
 def all_within_limits(c: DualArmController) -> None:
@@ -63,26 +61,32 @@ def controller_for(emu, model: str, backend: str = "own", lockstep: bool = False
     return DualArmController(bs, kin, lockstep=lockstep, emulated=True, auto_unlock=True, record=True, **kw)
 
 
-def carry_with_protective_stop(c: DualArmController, emu, task: CarryTask, arm: str,
-                               after: float = 0.6, **carry_kw):
-    """The standard carry with a protective stop on ``arm`` once the trajectory passes ``after``
-    seconds (injected through the emulator's control endpoint, off the loop's thread); returns
-    the CarryResult after asserting the supervisor named that arm and kind first."""
-    fired = threading.Event()
+def rest_time(trace: list[tuple[float, list[float]]], t_from: float, t_to: float) -> float | None:
+    """First controller time in [t_from, t_to] from which the arm stays at rest until t_to (None:
+    it does not come to rest in that window)."""
+    a = np.array([[t, *q] for t, q in trace if t_from - 0.01 <= t <= t_to])
+    if len(a) < 3:
+        return None
+    speed = np.max(np.abs(np.diff(a[:, 1:], axis=0)), axis=1) / np.diff(a[:, 0])
+    moving = np.nonzero(speed > REST_SPEED)[0]
+    if len(moving) == 0:
+        return float(a[0, 0])
+    k = int(moving[-1]) + 1
+    return float(a[k, 0]) if k < len(a) - 1 else None
 
-    def hook(cycle: int, t: float) -> None:
-        if not fired.is_set() and t > after:
-            fired.set()
-            threading.Thread(target=emu.control.safety, args=(arm, "protective_stop")).start()
 
-    c.on_cycle = hook
-    try:
-        res = c.carry([task.goal], rel=task.rel, **carry_kw)
-    finally:
-        c.on_cycle = None
-    assert fired.is_set() and res.faults
-    assert (res.faults[0].arm, res.faults[0].kind) == (arm, "protective_stop")
-    return res
+def rest_before_resume(emu, c: DualArmController, res, f) -> dict[str, float]:
+    """Controller time each arm came to rest after fault ``f``'s stop, before the first run after
+    it that got a state moved them again (asserted: both did)."""
+    k_run = next(k for k, r in enumerate(res.runs) if r.fault is f)
+    resumed = [r for r in res.runs[k_run + 1:] if r.cycles > 0]
+    assert resumed, "no run after the fault got a state"
+    other = 1 - c.names.index(f.arm)
+    t_stop = c.sync.clocks[other].to_ctrl(f.stopped_at)
+    rest = {a: rest_time(emu.control.trace(a, t_stop - 0.05), t_stop, resumed[0].t_ctrl_start)
+            for a in c.names}
+    assert all(t is not None for t in rest.values()), f"not at rest before the recovery moved it: {rest}"
+    return rest  # type: ignore[return-value]
 
 
 def carry_with_fault(c: DualArmController, task: CarryTask, arm: str, inject, label: str,

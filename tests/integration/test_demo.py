@@ -1,4 +1,7 @@
-"""The README's main job: the bimanual carry with a protective stop and recovery, reported."""
+"""The README's main job: the bimanual carry with a protective stop and recovery, reported. A smoke
+test on the real-time clock (the demo is the real thing): it asserts what the demo reports and
+what a loaded host cannot change (the stop, the recovery, the goal, no command beyond limits);
+the figures it prints (loop cost, pair skew, pose errors) are not judged."""
 
 from __future__ import annotations
 
@@ -8,7 +11,8 @@ import sys
 
 
 def test_demo_carries_stops_recovers_and_reports():
-    r = subprocess.run([sys.executable, "-m", "urhil.cli", "demo"], capture_output=True, text=True, timeout=180)
+    # timeout: a guard against a hung demo, far beyond what a loaded host takes
+    r = subprocess.run([sys.executable, "-m", "urhil.cli", "demo"], capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stdout + r.stderr
     out = r.stdout
     assert "fault on left: protective_stop" in out

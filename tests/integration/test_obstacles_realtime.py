@@ -6,11 +6,12 @@ process with the depth sensor and a box already standing under the carry's path;
 Known limit (see the report of issue #7): on this shared 2-core machine the worker's replanning
 shares the interpreter with the loop and the RTDE receivers, and the carry may be stopped by a
 timing fault (a stale state, a robot program's read timeout) and recovered; so the outcome
-asserted is the safe one: completed, or stopped by one of those faults, never touched."""
+asserted is the safe one: completed, or stopped by one of those faults, never touched. One model:
+the real-time path is the same on both; both models' obstacle scenarios run in lockstep
+(tests/scenarios/test_obstacles.py), where they replay bit for bit."""
 
 from __future__ import annotations
 
-import pytest
 from urhil.scenarios import oracles as o
 from urhil.scenarios import scene_oracles as so
 from urhil.scenarios.base import Scenario
@@ -20,8 +21,8 @@ from urhil.scenarios.runner import format_report, run
 BOX_IN_PATH = {"name": "box", "shape": "box", "size": [0.07, 0.07, 0.1], "pos": [0.0, -0.1, 0.2], "kinematic": True}
 
 
-@pytest.mark.parametrize("model", ["ur10e", "ur10"])
-def test_a_box_in_the_path_from_the_start_is_gone_around(model: str) -> None:
+def test_a_box_in_the_path_from_the_start_is_gone_around() -> None:
+    model = "ur10e"
     sc = Scenario(f"box_in_path_{model}", "a box under the path before the carry starts", (),
                   (so.detoured(("local", "global"), 1), o.no_collision(), so.min_clearance("box", CLEARANCE, HELD_R),
                    o.within_limits(), o.commands_continuous()),

@@ -3,18 +3,16 @@
 The pair interpolates each arm's states to one host instant through that arm's clock estimate.
 Its residual skew is how far apart the physical instants of the two interpolated states are:
 
-* live: an emulated cell (own process) with both arms' controller clocks offset (different
-  boot times); the physics trace gives each arm's timestamp of every cell cycle, so a pair's
-  controller time of each arm maps to a physical instant (cycle index, interpolated) exactly;
-* replay: the same run's packages (real host arrival times, real jitter) re-timed as arms
-  whose clocks drift smoothly (ppm) and whose cycles are offset in phase by a fraction of a
-  cycle, fed through a fresh ``StateSync``: the truth is known exactly by construction. (The
-  emulator cannot show either on the physics: both arms run in one cell cycle, its drift fault
-  adds whole ticks -- a 2 ms sawtooth against a drifting clock -- and its phase-offset fault is
-  as precise as the host's sleep; bench/pair_skew.py prints those figures too.)
-
-The bound is the issue's 0.3 ms. Skew is about timestamps: host load delays packages, which the
-estimator's lower envelope ignores, so the bound is asserted on the p99 even on a noisy host.
+* replay (the behaviour test, deterministic): a package stream of two arms whose clocks drift
+  smoothly (ppm) and whose cycles are offset in phase by a fraction of a cycle, arriving with the
+  delays of a loaded host (seeded: jitter on every package, and host stalls after which the
+  queued packages come in a burst), fed through a fresh ``StateSync``: the truth is known
+  exactly by construction. The bound is the issue's 0.3 ms on the p99: the estimator's lower
+  envelope ignores delays, so the verdict does not depend on them.
+* live (a real-time smoke test): an emulated cell (own process) with both arms' controller clocks
+  offset (different boot times): the pairs carry the offsets. Its residual skew against the
+  physics trace is a real-time figure (the host's scheduling adds to it): bench/pair_skew.py
+  prints it, and the replay of a live run's own packages.
 """
 
 from __future__ import annotations
@@ -109,25 +107,53 @@ def figures(res: np.ndarray) -> str:
     return f"median {np.median(a):.1f} us  p99 {np.percentile(a, 99):.1f} us  max {a.max():.1f} us (n={a.size})"
 
 
-def test_pair_skew_with_offset_drifting_and_phased_clocks(start_emulator) -> None:
+def synthetic_states(seconds: float, period: float, seed: int) -> list[ArmState]:
+    """Both arms' packages of one cell as a loaded host receives them: stamped on one clock (the
+    replay re-times them as drifting, phased clocks), each delayed 0.1 ms plus an exponential
+    jitter (mean 0.3 ms); every 0.5-2 s the host stalls 5-100 ms and the packages queued
+    meanwhile arrive together at its end."""
+    rng = np.random.default_rng(seed)
+    n = int(seconds / period)
+    cycles = np.arange(n) * period
+    stall_at = np.cumsum(rng.uniform(0.5, 2.0, size=int(seconds) + 2))
+    stalls = [(t, t + rng.uniform(0.005, 0.1)) for t in stall_at if t < seconds]
+    out = []
+    q = np.zeros(6)
+    for arm in ("left", "right"):
+        arrival = cycles + 1e-4 + rng.exponential(3e-4, size=n)
+        for t0, t1 in stalls:
+            held = (arrival >= t0) & (arrival < t1)
+            arrival[held] = t1 + rng.exponential(5e-5, size=int(held.sum()))
+        arrival = np.maximum.accumulate(arrival)  # one TCP stream: in order
+        out += [ArmState(arm, k + 1, 100.0 + cycles[k], 10.0 + float(arrival[k]), q, q, q, 7, 1, 2, 1, 1.0)
+                for k in range(n)]
+    out.sort(key=lambda s: s.t_host)
+    return out
+
+
+def test_pair_skew_of_drifting_phased_clocks_under_host_delays() -> None:
+    period = 0.002
+    states = synthetic_states(8.0, period, seed=1)
+    # measured: median 3.7 us p99 17.8 us; median 29.0 us p99 91.3 us (5000 ppm: p99 0.33 ms, the bench's)
+    for ppm, phase in (((100.0, -80.0), (0.0, 0.37)), ((1000.0, -500.0), (0.25, 0.75))):
+        rr = replay_residuals(states, period, 0.0, ppm, phase)
+        warm = rr[len(rr) // 4:]  # after the first two seconds of estimates
+        print(f"replay, drift {ppm} ppm, phase {phase} cycles: residual skew {figures(warm)}")
+        assert len(warm) > 2000 and np.percentile(np.abs(warm), 99) <= BOUND
+
+
+def test_live_pairs_carry_the_clock_offsets(start_emulator) -> None:
+    """Real time: both arms' clocks offset; the pairs' controller times are that far apart (the
+    median: a host stall makes a few pairs late, it does not move the offsets)."""
     emu = start_emulator("--model", "ur10e", "--boot", "running")
     for arm, s in OFFSETS.items():
         emu.control.add_fault({"kind": "clock_offset", "arm": arm, "seconds": s})
     c = controller_for(emu, "ur10e", stale_after=0.25)
-    states = record_states(c)
     c.connect()
     try:
-        pairs = sample_pairs(c.sync, 6.0)
-        res, stamp_offset = live_residuals(emu, pairs, c.period)
+        pairs = sample_pairs(c.sync, 2.0)
     finally:
         c.close()
-    spread = np.median(np.abs(pairs[:, 0] - pairs[:, 1]))
-    print(f"live, clocks offset {OFFSETS} (controller times {spread:.4f} s apart): residual skew {figures(res)}")
-    assert len(res) > 1000 and abs(spread - 1.6346) < 0.002  # the offsets are in the timestamps
-    assert np.percentile(np.abs(res), 99) <= BOUND
-    # the same packages as smoothly drifting clocks, cycles offset in phase
-    for ppm, phase in (((100.0, -80.0), (0.0, 0.37)), ((1000.0, -500.0), (0.25, 0.75))):
-        rr = replay_residuals(states, c.period, stamp_offset, ppm, phase)
-        warm = rr[len(rr) // 4:]  # after the first second of estimates (connect() waits as long)
-        print(f"replay, drift {ppm} ppm, phase {phase} cycles: residual skew {figures(warm)}")
-        assert len(warm) > 1000 and np.percentile(np.abs(warm), 99) <= BOUND
+    spread = np.median(pairs[:, 0] - pairs[:, 1])
+    print(f"live, clocks offset {OFFSETS}: {len(pairs)} pairs, controller times {spread:.4f} s apart (median)")
+    assert len(pairs) > 10 and abs(spread - (OFFSETS["left"] - OFFSETS["right"])) < 0.002

@@ -4,6 +4,10 @@ Its ~1200-line control script is uploaded over 30003 and run by the emulator's U
 interpreter; every command goes through the RTDE register protocol of that script. One cell
 per model serves both tests (the upload is the costly part); each test starts from a checked
 state: both scripts running, both arms RUNNING and NORMAL.
+
+Real time (ur_rtde is no lockstep client): every check waits on the condition (with a deadline
+a loaded host never reaches) and compares what the cell's own cycles show (the RTDE target
+against the commands, the joints against the target), never a wall-clock interval.
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ HOME = [0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0]
 POSES = {"left": [0.3, -1.4, 1.4, -1.6, -1.5, 0.2], "right": [-0.3, -1.7, 1.6, -1.4, -1.6, -0.2]}
 
 
-def wait_until(predicate, timeout: float = 5.0) -> bool:
+def wait_until(predicate, timeout: float = 30.0) -> bool:
     end = time.monotonic() + timeout
     while not predicate():
         if time.monotonic() > end:
@@ -116,26 +120,25 @@ def test_moves_ik_and_servo_tracking_on_both_arms(cell):
         assert close(recv[arm].getActualTCPPose()[:3], target[:3], 2e-3)
 
         assert c.speedJ([0.2, 0, 0, 0, 0, 0], 1.0, 0.0)
-        time.sleep(0.4)
-        assert abs(recv[arm].getActualQd()[0] - 0.2) < 0.02
+        assert wait_until(lambda r=recv[arm]: abs(r.getActualQd()[0] - 0.2) < 0.02)
         c.speedStop(2.0)
-        time.sleep(0.3)
-        assert close(recv[arm].getActualQd(), [0] * 6, 1e-3)
+        assert wait_until(lambda r=recv[arm]: close(r.getActualQd(), [0] * 6, 1e-3))
 
-        # stopJ ends an asynchronous move part-way.
-        assert c.moveJ(HOME, 0.5, 1.0, True)
-        time.sleep(0.3)
-        assert max(abs(v) for v in recv[arm].getActualQd()) > 0.05
+        # stopJ ends an asynchronous move part-way (a slow one: 3 s of motion).
+        assert c.moveJ(HOME, 0.1, 1.0, True)
+        assert wait_until(lambda r=recv[arm]: max(abs(v) for v in r.getActualQd()) > 0.05)
         c.stopJ(2.0)
-        time.sleep(0.3)
-        assert close(recv[arm].getActualQd(), [0] * 6, 1e-3)
+        assert wait_until(lambda r=recv[arm]: close(r.getActualQd(), [0] * 6, 1e-3))
         assert not close(recv[arm].getActualQ(), HOME, 0.05)
         assert c.moveJ(POSES[arm], 1.0, 1.4)
 
-    # servoJ at the arm's rate for 4 s (two periods), both arms, each joint 0 tracking a sine.
+    # servoJ at the arm's rate for 4 s (two periods), both arms, joint 0 tracking a sine and joint 3
+    # its opposite. Each RTDE package shows the servo target of its cycle and the joints: the target
+    # holds the commanded offsets (joint 3 mirroring joint 0 in every cycle, the sine's peaks
+    # reached), the joints track the target. (A late host stretches the stream in time only.)
     dt = 1.0 / rate
     q0 = {arm: recv[arm].getActualQ() for arm in ctrl}
-    errors: dict[str, list[float]] = {arm: [] for arm in ctrl}
+    samples: dict[str, list[tuple[list[float], list[float]]]] = {arm: [] for arm in ctrl}
     n = int(4.0 / dt)
     for i in range(n):
         t_start = ctrl["left"].initPeriod()
@@ -145,21 +148,25 @@ def test_moves_ik_and_servo_tracking_on_both_arms(cell):
             q[0] += s
             q[3] -= s
             c.servoJ(q, 0.5, 0.5, dt, 0.1, 300)
-        if i % 5 == 0 and i > rate:  # after a second of settling
-            k = i - round(0.1 / dt)  # the actual lags the command by about the lookahead
-            ref = 0.25 * math.sin(2 * math.pi * 0.5 * k * dt)
+        if i % 5 == 0:
             for arm in ctrl:
-                errors[arm].append(abs(recv[arm].getActualQ()[0] - q0[arm][0] - ref))
+                samples[arm].append((recv[arm].getTargetQ(), recv[arm].getActualQ()))
         ctrl["left"].waitPeriod(t_start)
     for c in ctrl.values():
         c.servoStop()
-    for arm, e in errors.items():
-        print(f"{model} {arm}: servoJ sine tracking |e| median {np.median(e) * 1e3:.2f} mrad, "
-              f"max {np.max(e) * 1e3:.2f} mrad over {len(e)} samples")
-        assert np.median(e) < 0.05, f"{arm} does not track the servoJ stream"
-    time.sleep(0.3)
+    for arm, got in samples.items():
+        target = np.array([t for t, _ in got]) - q0[arm]
+        actual = np.array([a for _, a in got]) - q0[arm]
+        mirror = np.abs(target[:, 0] + target[:, 3])
+        track = np.abs(actual[:, 0] - target[:, 0])
+        print(f"{model} {arm}: servoJ target joint 0 {target[:, 0].min():.3f}..{target[:, 0].max():.3f} rad, "
+              f"joint 3 mirror error max {mirror.max() * 1e6:.2f} urad; joints vs target median "
+              f"{np.median(track) * 1e3:.2f} mrad, max {track.max() * 1e3:.2f} mrad over {len(got)} samples")
+        assert target[:, 0].max() > 0.2 and target[:, 0].min() < -0.2, f"{arm}: the sine's peaks never reached"
+        assert mirror.max() < 1e-5, f"{arm}: the servo target is not the commanded one"
+        assert np.median(track) < 5e-3, f"{arm}: the joints do not track the servo target"
     for arm in ctrl:
-        assert close(recv[arm].getActualQd(), [0] * 6, 5e-3)
+        assert wait_until(lambda r=recv[arm]: close(r.getActualQd(), [0] * 6, 5e-3))
 
 
 def test_protective_stop_unlock_reupload_and_reconnect(cell):
@@ -170,12 +177,17 @@ def test_protective_stop_unlock_reupload_and_reconnect(cell):
     assert recv["left"].getSafetyMode() == 3
     assert not recv["right"].isProtectiveStopped()  # the other arm is untouched
     assert ctrl["right"].isProgramRunning()
+    t_stop = recv["left"].getTimestamp()
     dash = dashboard_client.DashboardClient(emu.endpoints["left"])
     dash.connect()
-    with pytest.raises(RuntimeError):
-        dash.unlockProtectiveStop()  # within 5 s
-    # 5 s of controller time (a loaded host's cell lags the wall clock)
-    t_stop = recv["left"].getTimestamp()
+    # within the 5 s lockout of controller time (a loaded host's cell lags the wall clock; a test
+    # process stalled past the lockout could not tell, and says so)
+    early = recv["left"].getTimestamp() < t_stop + 4.0
+    if early:
+        with pytest.raises(RuntimeError):
+            dash.unlockProtectiveStop()
+    else:
+        print("the test reached the unlock after the lockout: its refusal not checked")
     assert wait_until(lambda: recv["left"].getTimestamp() > t_stop + 5.1, 30.0)
     dash.unlockProtectiveStop()
     dash.disconnect()

@@ -31,7 +31,7 @@ def test_unknown_scenario_names_the_library() -> None:
 @pytest.mark.integration
 @pytest.mark.parametrize("scenario", SCENARIOS, ids=[s.name for s in SCENARIOS])
 def test_scenario(scenario: Scenario) -> None:
-    rep = run(scenario, seed=1)
+    rep = run(scenario, seed=1, attempts=1)  # lockstep: a void run is a finding, not repeated
     print("\n" + format_report(rep))
     failed = [f"{v['name']}: {v['figure']}" for v in rep["oracles"] if not v["ok"]]
     if scenario.known_failure:  # a controller gap the scenario shows: it must still show it
@@ -97,7 +97,7 @@ def test_holding_instead_of_following_breaks_the_grasp(monkeypatch: pytest.Monke
     from urhil.controller.dual import DualArmController
 
     monkeypatch.setattr(DualArmController, "follow_stops", False)
-    rep = run(get("protective_stop_left"), seed=1)
+    rep = run(get("protective_stop_left"), seed=1, attempts=1)
     kept = next(v for v in rep["oracles"] if v["name"].startswith("relative pose kept through the stop"))
     print(kept["figure"])
     assert not kept["ok"]
