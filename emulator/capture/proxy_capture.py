@@ -28,7 +28,9 @@ class CapturedProxy(Protocol):
 
     arm_name: str
     faults: Any
-    relays: Iterable[Any]
+
+    @property
+    def relays(self) -> Iterable[Any]: ...  # read only: any collection of relays will do
 
     def call(self, fn: Callable[[], Any]) -> Future: ...
 

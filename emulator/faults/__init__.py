@@ -5,7 +5,8 @@ connection, the cell calls ``on_cycle`` at the start of every cycle (schedules a
 are evaluated on controller time, so a seeded campaign replays exactly on the virtual clock),
 and the control endpoint hands it every ``/faults`` request.
 
-    spec.py       fault specs (plain dicts) and their validation; the kinds and parameters
+    spec.py       fault specs (plain dicts) and their validation; the kinds and parameters;
+                  the fault grammar of ``urhil fault add`` and the console
     schedule.py   when a fault is active: time windows, repeats, conditions of the cell
     framing.py    message boundaries of every channel
     pipes.py      the per-connection pipe and its network effects
@@ -13,7 +14,6 @@ and the control endpoint hands it every ``/faults`` request.
     manager.py    the manager: faults, seeds, the log, the control routes
     hosts.py      the cell as the manager sees it
     proxy.py      the same network faults between a PC and a real arm
-    cli.py        ``urhil fault ...`` and ``urhil proxy``
 """
 
 from __future__ import annotations

@@ -52,7 +52,6 @@ from urhil.emulator.faults.pipes import (
 from urhil.emulator.transport.pipe import CUT_FIN, CUT_RST, Pipe
 
 NS = 1_000_000_000
-_TIMED = {"latency", "bandwidth", "slice", "phase_offset"}
 
 
 def derive_seed(*parts: int | str) -> int:
@@ -212,48 +211,67 @@ class FaultManager:
     def get_log(self, since: int = 0) -> builtins.list[dict[str, Any]]:
         return self.host.call(lambda: [e for e in self.log if e["seq"] >= since])
 
-    def api(self, method: str, parts: builtins.list[str], body: dict, query: dict) -> Any:  # noqa: C901 - to split (#11)
+    def api(self, method: str, parts: builtins.list[str], body: dict, query: dict) -> Any:
         """``/faults`` routes of the control endpoint (already on the loop thread)."""
-        rest = parts[1:]
-        if method == "GET" and not rest:
-            return {"faults": [self._describe(f) for f in self.faults.values()], "seed": self.seed}
-        if method == "POST" and not rest:
-            if "faults" in body and "kind" not in body:
-                specs = body["faults"]
-                if not isinstance(specs, list):
-                    raise ValueError("faults must be a list of fault specs")
-                for s in specs:  # all or nothing
-                    specmod.parse(s, self.host.arm_names, self.host.controller)
-                return {"ids": [self._add(s) for s in specs]}
-            return {"id": self._add(body)}
-        if method == "GET" and rest == ["log"]:
-            since = int(query.get("since", 0))
-            return {"log": [e for e in self.log if e["seq"] >= since]}
-        if method == "GET" and rest == ["connections"]:
-            return {"connections": [{"arm": p.arm, "channel": p.channel, "number": p.number}
-                                    for p in self.live_pipes() if not p.cut]}
-        if method == "GET" and rest == ["kinds"]:
-            return {"kinds": specmod.catalogue()}
-        if method == "POST" and rest == ["clear"]:
-            return {"cleared": self._clear_user(body.get("id"))}
-        if method == "DELETE" and not rest:
-            return {"cleared": self._clear_user(None)}
-        if method == "POST" and rest == ["seed"]:
-            s = body.get("seed")
-            if not isinstance(s, int) or isinstance(s, bool):
-                raise ValueError("seed must be an integer")
-            self.seed = s
-            return {"seed": s}
-        if len(rest) == 1 and rest[0] in self.faults:
-            if method == "GET":
-                return self._describe(self.faults[rest[0]])
-            if method == "DELETE":
-                return {"cleared": self._clear_user(rest[0])}
-        if len(rest) == 2 and rest[1] == "clear" and method == "POST":
-            return {"cleared": self._clear_user(rest[0])}
-        if len(rest) >= 1 and rest[0] not in ("log", "kinds", "clear", "seed", "connections"):
+        rest = tuple(parts[1:])
+        route = self._routes.get((method, rest))
+        if route is not None:
+            return route(self, body, query)
+        if rest and rest[0] in self.faults:
+            fid = rest[0]
+            if method == "GET" and len(rest) == 1:
+                return self._describe(self.faults[fid])
+            if (method, rest[1:]) in (("DELETE", ()), ("POST", ("clear",))):
+                return {"cleared": self._clear_user(fid)}
+        elif rest and rest[0] not in {r[0] for _, r in self._routes if r}:
             raise LookupError(f"no fault {rest[0]!r}")
         raise LookupError(f"no such endpoint: {method} /{'/'.join(parts)}")
+
+    def _api_list(self, body: dict, query: dict) -> dict[str, Any]:
+        return {"faults": [self._describe(f) for f in self.faults.values()], "seed": self.seed}
+
+    def _api_add(self, body: dict, query: dict) -> dict[str, Any]:
+        if "faults" in body and "kind" not in body:
+            specs = body["faults"]
+            if not isinstance(specs, builtins.list):
+                raise ValueError("faults must be a list of fault specs")
+            for s in specs:  # all or nothing
+                specmod.parse(s, self.host.arm_names, self.host.controller)
+            return {"ids": [self._add(s) for s in specs]}
+        return {"id": self._add(body)}
+
+    def _api_log(self, body: dict, query: dict) -> dict[str, Any]:
+        since = int(query.get("since", 0))
+        return {"log": [e for e in self.log if e["seq"] >= since]}
+
+    def _api_connections(self, body: dict, query: dict) -> dict[str, Any]:
+        return {"connections": [{"arm": p.arm, "channel": p.channel, "number": p.number}
+                                for p in self.live_pipes() if not p.cut]}
+
+    def _api_clear(self, body: dict, query: dict) -> dict[str, Any]:
+        return {"cleared": self._clear_user(body.get("id"))}
+
+    def _api_clear_all(self, body: dict, query: dict) -> dict[str, Any]:
+        return {"cleared": self._clear_user(None)}
+
+    def _api_seed(self, body: dict, query: dict) -> dict[str, Any]:
+        s = body.get("seed")
+        if not isinstance(s, int) or isinstance(s, bool):
+            raise ValueError(f"seed must be an integer, got {s!r}")
+        self.seed = s
+        return {"seed": s}
+
+    # (method, path below /faults) -> handler; /faults/<id> routes are in api()
+    _routes: dict[tuple[str, tuple[str, ...]], Any] = {
+        ("GET", ()): _api_list,
+        ("POST", ()): _api_add,
+        ("DELETE", ()): _api_clear_all,
+        ("GET", ("log",)): _api_log,
+        ("GET", ("connections",)): _api_connections,
+        ("GET", ("kinds",)): lambda self, body, query: {"kinds": specmod.catalogue()},
+        ("POST", ("clear",)): _api_clear,
+        ("POST", ("seed",)): _api_seed,
+    }
 
     # -- internals: adding and clearing -------------------------------------------------
     def _sync_clock(self) -> None:
@@ -339,95 +357,128 @@ class FaultManager:
         self._watching.add(arm)
 
     # -- internals: effects -------------------------------------------------------------
-    def _inject(self, f: Fault) -> None:  # noqa: C901 - to split (#11)
+    def _inject(self, f: Fault) -> None:
         s = f.spec
-        detail: dict[str, Any] = {}
-        if s.family == "net":
-            if s.kind == "disconnect":
-                cut = CUT_RST if s.params["mode"] == "rst" else CUT_FIN
-                n = 0
-                for p in self.live_pipes():
-                    if s.matches(p.arm, p.channel) and not p.cut:
-                        p.cut = cut
-                        n += 1
-                detail["connections"] = n
-            else:
-                n = 0
-                for p in self.live_pipes():
-                    if s.matches(p.arm, p.channel):
-                        self._attach(f, p)
-                        n += 1
-                detail["connections"] = n
-                if s.kind in _TIMED:
-                    self._timed += 1
+        if s.kind == "disconnect":
+            detail = self._cut_matching(s, CUT_RST if s.params["mode"] == "rst" else CUT_FIN)
+        elif s.family == "net":
+            detail = self._attach_matching(f)
         elif s.family == "listen":
-            for arm in s.arms:
-                for ch in s.channels:
-                    if not ch.endswith("*"):
-                        self._listen(arm, ch, s.params["mode"], True)
+            detail = self._listen_spec(s, True)
         elif s.kind == "controller_restart":
-            cut = CUT_RST if s.params["mode"] == "rst" else CUT_FIN
-            for arm in s.arms:
-                for p in self.live_pipes():
-                    if p.arm == arm and not p.cut:
-                        p.cut = cut
-                for ch in self.host.listening_channels(arm):
-                    self._listen(arm, ch, "refuse", True)
-                self.host.restart_arm(arm, max(0.0, 60.0 - s.params["delay"]))
+            detail = self._restart(s)
         elif s.family == "ctl":
-            for arm in s.arms:
-                memo = f.memo.setdefault(arm, {})
-                d = ctl.inject(s.kind, self.host.arm(arm), s.params, memo)
-                if d:
-                    detail[arm] = d
-        elif s.kind == "clock_offset":
-            for arm in s.arms:
-                ticks = round(s.params["seconds"] * NS / self.host.step_ns(arm))
-                self.host.shift_arm_ticks(arm, ticks)
-                f.memo[arm] = {"ticks": ticks}
-            detail["ticks"] = {a: m["ticks"] for a, m in f.memo.items()}
-        elif s.kind == "clock_drift":
-            for arm in s.arms:
-                f.memo[arm] = {"start": self.host.arm_tick(arm), "applied": 0}
+            detail = self._controller_faults(f, ctl.inject)
+        else:
+            detail = self._clock_inject(f)
         self._log(f, "inject", detail)
 
-    def _clear(self, f: Fault, by: str) -> None:  # noqa: C901 - to split (#11)
+    def _clear(self, f: Fault, by: str) -> None:
         s = f.spec
         detail: dict[str, Any] = {"by": by}
-        if s.family == "net" and s.kind != "disconnect":
-            for p in self.live_pipes():
-                p.to_arm.detach(f.id)
-                p.from_arm.detach(f.id)
-            if s.kind in _TIMED:
-                self._timed -= 1
+        if s.kind == "disconnect":
+            pass  # a cut connection stays cut
+        elif s.family == "net":
+            self._detach(f)
         elif s.family == "listen":
-            for arm in s.arms:
-                for ch in s.channels:
-                    if not ch.endswith("*"):
-                        self._listen(arm, ch, s.params["mode"], False)
+            self._listen_spec(s, False)
         elif s.kind == "controller_restart":
             for arm in s.arms:
                 for ch in self.host.listening_channels(arm):
                     self._listen(arm, ch, "refuse", False)
             detail["ports"] = "back"
         elif s.family == "ctl":
-            for arm in s.arms:
-                d = ctl.clear(s.kind, self.host.arm(arm), s.params, f.memo.get(arm, {}))
-                if d:
-                    detail[arm] = d
-        elif s.kind == "clock_offset":
-            for arm, m in f.memo.items():
+            detail.update(self._controller_faults(f, ctl.clear))
+        else:
+            detail.update(self._clock_clear(f))
+        self._log(f, "clear", detail)
+
+    # network
+    def _cut_matching(self, s: specmod.Spec, cut: int) -> dict[str, Any]:
+        n = 0
+        for p in self.live_pipes():
+            if s.matches(p.arm, p.channel) and not p.cut:
+                p.cut = cut
+                n += 1
+        return {"connections": n}
+
+    def _attach_matching(self, f: Fault) -> dict[str, Any]:
+        n = 0
+        for p in self.live_pipes():
+            if f.spec.matches(p.arm, p.channel):
+                self._attach(f, p)
+                n += 1
+        if f.spec.kind in specmod.TIMED:
+            self._timed += 1
+        return {"connections": n}
+
+    def _detach(self, f: Fault) -> None:
+        for p in self.live_pipes():
+            p.to_arm.detach(f.id)
+            p.from_arm.detach(f.id)
+        if f.spec.kind in specmod.TIMED:
+            self._timed -= 1
+
+    def _listen_spec(self, s: specmod.Spec, on: bool) -> dict[str, Any]:
+        for arm in s.arms:
+            for ch in s.channels:
+                if not ch.endswith("*"):
+                    self._listen(arm, ch, s.params["mode"], on)
+        return {}
+
+    # controllers
+    def _restart(self, s: specmod.Spec) -> dict[str, Any]:
+        """Connections cut, ports refused until the fault clears, the controller booted again."""
+        cut = CUT_RST if s.params["mode"] == "rst" else CUT_FIN
+        for arm in s.arms:
+            for p in self.live_pipes():
+                if p.arm == arm and not p.cut:
+                    p.cut = cut
+            for ch in self.host.listening_channels(arm):
+                self._listen(arm, ch, "refuse", True)
+            self.host.restart_arm(arm, max(0.0, 60.0 - s.params["delay"]))
+        return {}
+
+    def _controller_faults(self, f: Fault, act) -> dict[str, Any]:
+        """``act`` (controller.inject or controller.clear) on every arm of the fault."""
+        detail = {}
+        for arm in f.spec.arms:
+            d = act(f.spec.kind, self.host.arm(arm), f.spec.params, f.memo.setdefault(arm, {}))
+            if d:
+                detail[arm] = d
+        return detail
+
+    # clocks (the memo holds one entry per arm, beside a condition's "_counter")
+    def _clock_inject(self, f: Fault) -> dict[str, Any]:
+        s = f.spec
+        for arm in s.arms:
+            if s.kind == "clock_offset":
+                ticks = round(s.params["seconds"] * NS / self.host.step_ns(arm))
+                self.host.shift_arm_ticks(arm, ticks)
+                f.memo[arm] = {"ticks": ticks}
+            else:  # clock_drift: applied cycle by cycle (_drift)
+                f.memo[arm] = {"start": self.host.arm_tick(arm), "applied": 0}
+        if s.kind == "clock_offset":
+            return {"ticks": {a: f.memo[a]["ticks"] for a in s.arms}}
+        return {}
+
+    def _clock_clear(self, f: Fault) -> dict[str, Any]:
+        detail = {}
+        for arm in f.spec.arms:
+            m = f.memo.pop(arm, None)
+            if m is None:
+                continue
+            if f.spec.kind == "clock_offset":
                 self.host.shift_arm_ticks(arm, -m["ticks"])
-        elif s.kind == "clock_drift":
-            for arm, m in f.memo.items():
+            else:
                 self.host.shift_arm_ticks(arm, -m["applied"])
                 detail[arm] = {"ticks_undone": m["applied"]}
-        f.memo = {} if s.kind in ("clock_offset", "clock_drift") else f.memo
-        self._log(f, "clear", detail)
+        return detail
 
     def _drift(self, f: Fault) -> None:
         ppm = f.spec.params["ppm"]
-        for arm, m in f.memo.items():
+        for arm in f.spec.arms:
+            m = f.memo[arm]
             n = self.host.arm_tick(arm) - m["start"]
             want = (n * round(ppm * 1000)) // 1_000_000_000  # floor, exact integer arithmetic
             if want != m["applied"]:

@@ -33,6 +33,7 @@ import time
 from typing import Any
 
 from urhil.emulator.capture.proxy_capture import ProxyCapture
+from urhil.emulator.capture.recorder import Tap
 from urhil.emulator.config import STANDARD_PORTS
 from urhil.emulator.faults.manager import FaultManager
 from urhil.emulator.transport.pipe import CUT_RST
@@ -116,7 +117,7 @@ class _Relay:
         self.arm, self.pc = (self.client, self.server) if robot_is_client else (self.server, self.client)
         self.connected = False
         self.robot_is_client = robot_is_client
-        self.tap = None  # capture of the arm side (emulator.capture.proxy_capture)
+        self.tap: Tap | None = None  # capture of the arm side (emulator.capture.proxy_capture)
         self.arm_bytes = [0, 0]  # bytes (to the arm, from the arm): a late tap's offsets
         self.arm_eof = False
         self.pipe = proxy.faults.pipe(proxy.arm_name, channel, aligned_out=False)
@@ -144,7 +145,7 @@ class _Relay:
         if self.tap is None and self.connected and cap.enabled and cap.log is not None:
             # A relay already under way shows up mid-stream, at its byte offsets.
             self.tap = cap.tap(self.channel, self.arm.sock, not self.robot_is_client,
-                               tuple(self.arm_bytes) if offsets else None)
+                               (self.arm_bytes[0], self.arm_bytes[1]) if offsets else None)
 
     def on_readable(self, side: _Side, now: int) -> None:
         try:

@@ -34,9 +34,11 @@ from __future__ import annotations
 
 import enum
 import math
+from collections.abc import Callable
 from typing import Any
 
 from urhil.models.ports import ALIASES, CHANNELS
+from urhil.models.ur_enums import RobotMode, SafetyMode
 
 
 class S(enum.Enum):
@@ -120,76 +122,97 @@ class Schedule:
 _AXES = {"x": 0, "y": 1, "z": 2}
 
 
-def check_condition(raw: Any, arm_names: list[str], default_arm: str | None) -> dict:  # noqa: C901 - to split (#11)
-    """Validate a ``when`` condition; returns it normalised."""
+def check_condition(raw: Any, arm_names: list[str], default_arm: str | None) -> dict:
+    """Validate a ``when`` condition; returns it normalised (its arm filled in)."""
     if not isinstance(raw, dict) or len(raw) != 1:
-        raise ValueError("when is one condition: joint, tcp, tcp_speed, message, mode or nth_message")
+        raise ValueError(f"when is one condition: {', '.join(_CONDITIONS)}; got {raw!r}")
     (kind, c), = raw.items()
+    check = _CONDITIONS.get(kind)
+    if check is None:
+        raise ValueError(f"unknown condition when.{kind}; one of {', '.join(_CONDITIONS)}")
     if not isinstance(c, dict):
-        raise ValueError(f"when.{kind} must be an object")
+        raise ValueError(f"when.{kind} must be an object, got {c!r}")
     c = dict(c)
     arm = c.get("arm", default_arm)
     if arm is None and len(arm_names) == 1:
         arm = arm_names[0]
-    if arm not in arm_names:
-        raise ValueError(f"when.{kind}: say which arm (one of {', '.join(arm_names)})")
+    if not isinstance(arm, str) or arm not in arm_names:
+        raise ValueError(f"when.{kind}.arm: say which arm (one of {', '.join(arm_names)})")
     c["arm"] = arm
-
-    def threshold(extra: set[str]) -> None:
-        keys = set(c) - {"arm"} - extra
-        bounds = keys & {"above", "below"}
-        if keys - {"above", "below"} or len(bounds) != 1:
-            raise ValueError(f"when.{kind} takes exactly one of above / below"
-                             + (f" and {', '.join(sorted(extra))}" if extra else ""))
-        b = bounds.pop()
-        v = c[b]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise ValueError(f"when.{kind}.{b} must be a number")
-
-    if kind == "joint":
-        threshold({"index"})
-        i = c.get("index")
-        if not isinstance(i, int) or isinstance(i, bool) or not 0 <= i <= 5:
-            raise ValueError("when.joint.index must be 0..5 (0 base, 1 shoulder, 2 elbow, 3-5 wrists)")
-    elif kind == "tcp":
-        threshold({"axis"})
-        if c.get("axis") not in _AXES:
-            raise ValueError("when.tcp.axis must be x, y or z")
-    elif kind == "tcp_speed":
-        threshold(set())
-    elif kind == "message":
-        if not isinstance(c.get("contains"), str) or set(c) - {"arm", "contains"}:
-            raise ValueError("when.message takes contains: a text")
-    elif kind == "mode":
-        from urhil.emulator.arm.enums import RobotMode, SafetyMode
-
-        keys = set(c) - {"arm"}
-        if len(keys) != 1 or keys - {"safety", "robot"}:
-            raise ValueError("when.mode takes safety: <SAFETY_MODE> or robot: <ROBOT_MODE>")
-        (k,) = keys
-        enum_t = SafetyMode if k == "safety" else RobotMode
-        name = str(c[k]).upper()
-        if name not in enum_t.__members__:
-            raise ValueError(f"when.mode.{k}: unknown mode {c[k]!r}")
-        c[k] = name
-    elif kind == "nth_message":
-        ch = c.get("channel")
-        ch = ALIASES.get(ch, ch) if isinstance(ch, str) else ch
-        if not isinstance(ch, str) or not (ch in CHANNELS or ch.startswith("socket:")):
-            raise ValueError("when.nth_message.channel must be a channel name")
-        c["channel"] = ch
-        c.setdefault("direction", "from_arm")
-        if c["direction"] not in ("to_arm", "from_arm"):
-            raise ValueError("when.nth_message.direction must be to_arm or from_arm")
-        n = c.get("n")
-        if not isinstance(n, int) or isinstance(n, bool) or n < 1:
-            raise ValueError("when.nth_message.n must be a positive integer")
-        if set(c) - {"arm", "channel", "direction", "n"}:
-            raise ValueError("when.nth_message takes arm, channel, direction, n")
-    else:
-        raise ValueError(f"unknown condition {kind!r}; one of joint, tcp, tcp_speed, message, mode, "
-                         "nth_message")
+    check(c)
     return {kind: c}
+
+
+def _threshold(kind: str, c: dict, extra: set[str]) -> None:
+    """Exactly one finite bound, above or below, beside the arm and ``extra``."""
+    keys = set(c) - {"arm"} - extra
+    bounds = keys & {"above", "below"}
+    if keys - {"above", "below"} or len(bounds) != 1:
+        raise ValueError(f"when.{kind} takes exactly one of above / below"
+                         + (f" and {', '.join(sorted(extra))}" if extra else "")
+                         + f"; got {', '.join(sorted(set(c) - {'arm'})) or 'nothing'}")
+    b = bounds.pop()
+    v = c[b]
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ValueError(f"when.{kind}.{b} must be a number, got {v!r}")
+
+
+def _joint(c: dict) -> None:
+    _threshold("joint", c, {"index"})
+    i = c.get("index")
+    if not isinstance(i, int) or isinstance(i, bool) or not 0 <= i <= 5:
+        raise ValueError(f"when.joint.index must be 0..5 (0 base, 1 shoulder, 2 elbow, 3-5 wrists), got {i!r}")
+
+
+def _tcp(c: dict) -> None:
+    _threshold("tcp", c, {"axis"})
+    if c.get("axis") not in _AXES:
+        raise ValueError(f"when.tcp.axis must be x, y or z, got {c.get('axis')!r}")
+
+
+def _tcp_speed(c: dict) -> None:
+    _threshold("tcp_speed", c, set())
+
+
+def _message(c: dict) -> None:
+    if not isinstance(c.get("contains"), str) or set(c) - {"arm", "contains"}:
+        raise ValueError("when.message takes contains: a text")
+
+
+def _mode(c: dict) -> None:
+    keys = set(c) - {"arm"}
+    if len(keys) != 1 or keys - {"safety", "robot"}:
+        raise ValueError("when.mode takes safety: <SAFETY_MODE> or robot: <ROBOT_MODE>")
+    (k,) = keys
+    modes = SafetyMode if k == "safety" else RobotMode
+    name = str(c[k]).upper()
+    if name not in modes.__members__:
+        raise ValueError(f"when.mode.{k}: unknown mode {c[k]!r}; one of {', '.join(modes.__members__)}")
+    c[k] = name
+
+
+def _nth_message(c: dict) -> None:
+    extra = set(c) - {"arm", "channel", "direction", "n"}
+    if extra:
+        raise ValueError(f"when.nth_message takes arm, channel, direction, n; not {', '.join(sorted(extra))}")
+    ch = c.get("channel")
+    ch = ALIASES.get(ch, ch) if isinstance(ch, str) else ch
+    if not isinstance(ch, str) or not (ch in CHANNELS or (ch.startswith("socket:") and len(ch) > 7)):
+        raise ValueError(f"when.nth_message.channel must be a channel name, got {c.get('channel')!r}")
+    c["channel"] = ch
+    c.setdefault("direction", "from_arm")
+    if c["direction"] not in ("to_arm", "from_arm"):
+        raise ValueError(f"when.nth_message.direction must be to_arm or from_arm, got {c['direction']!r}")
+    n = c.get("n")
+    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+        raise ValueError(f"when.nth_message.n must be a positive integer, got {n!r}")
+
+
+# condition -> its validator (which may normalise it in place)
+_CONDITIONS: dict[str, Callable[[dict], None]] = {
+    "joint": _joint, "tcp": _tcp, "tcp_speed": _tcp_speed, "message": _message, "mode": _mode,
+    "nth_message": _nth_message,
+}
 
 
 def evaluate(cond: dict, status, seen_text: bool) -> bool:

@@ -22,13 +22,13 @@ import pytest
 import yaml
 
 from urhil.emulator.control_client import ControlClient, ControlError
+from urhil.emulator.faults.spec import NETWORK
 from urhil.emulator.process import EmulatorProcess, SubnetLease, start
 
 ARM_NAMES = ("left", "right")
 BASES = {"left": [-0.5, 0.0, 0.0], "right": [0.5, 0.0, 0.0]}
 # Network-level fault kinds: the only ones a fault proxy can put in front of a real arm.
-NETWORK_KINDS = {"latency", "drop", "stall", "half_open", "disconnect", "slice", "bandwidth",
-                 "refuse", "phase_offset"}
+NETWORK_KINDS = NETWORK
 
 
 @dataclass
