@@ -8,26 +8,23 @@
     urhil> add latency arm=right channel=rtde delay=0.05 duration=3
     urhil> list | log | clear [ID] | quit
 
+``add`` reads a fault in the fault grammar of ``urhil.emulator.faults.spec``, the words of
+``urhil fault add`` (``help add`` prints it); a word with spaces is quoted as in a shell.
+
 The live view runs beside it: start the cell with ``urhil emulate --viz`` (or ``--record``).
 """
 
 from __future__ import annotations
 
 import cmd
-import json
 import shlex
 import sys
 import time
 from typing import Any
 
+from urhil.cli.faults import fault_line
 from urhil.emulator.control_client import ControlClient, ControlError
-
-
-def _value(text: str) -> Any:
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError:
-        return text
+from urhil.emulator.faults.spec import grammar, parse_words
 
 
 def status_table(status: dict[str, Any]) -> str:
@@ -64,9 +61,8 @@ class Console(cmd.Cmd):
     def emptyline(self) -> bool:
         return False
 
-    def default(self, line: str) -> bool:
+    def default(self, line: str) -> None:
         self._say(f"unknown command {line.split()[0]!r}; 'help' lists the commands")
-        return False
 
     def do_status(self, arg: str) -> None:
         """status: robot and safety mode, program state, controller time and joints of every arm."""
@@ -94,20 +90,18 @@ class Console(cmd.Cmd):
         """add KIND key=value ...: inject a fault (e.g. add protective_stop arm=left)."""
         words = shlex.split(arg)
         if not words:
-            raise ValueError("add needs a fault kind; 'kinds' lists them")
-        spec: dict[str, Any] = {"kind": words[0]}
-        for kv in words[1:]:
-            if "=" not in kv:
-                raise ValueError(f"{kv!r} is not key=value")
-            k, v = kv.split("=", 1)
-            spec[k] = _value(v)
-        self._say(f"added {self.client.add_fault(spec)}")
+            raise ValueError("add needs a fault kind; 'kinds' lists them, 'help add' the grammar")
+        self._say(f"added {self.client.add_fault(parse_words(words))}")
+
+    def help_add(self) -> None:
+        self._say("add KIND key=value ...: inject a fault (e.g. add protective_stop arm=left).\n")
+        self._say(grammar())
 
     def do_list(self, arg: str) -> None:
-        """list: the faults and their state."""
+        """list: the faults, their state and their words."""
         faults = self.client.faults()
         for f in faults:
-            self._say(f"{f['id']:<5} {f['kind']:<18} {f['state']:<8} {f.get('arm', '')}")
+            self._say(fault_line(f))
         if not faults:
             self._say("no faults")
 

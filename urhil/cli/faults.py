@@ -1,13 +1,14 @@
 """``urhil fault add/list/clear/log/kinds/seed`` and ``urhil proxy``.
 
-    urhil fault add latency delay=0.02 jitter=0.005 --arm left --channel rtde --duration 3
-    urhil fault add protective_stop --arm left --when '{"joint": {"index": 1, "above": -1.2}}'
-    urhil fault add --json '{"kind": "drop", "arm": "right", "channel": "rtde", "p": 0.1}'
+    urhil fault add latency arm=left channel=rtde delay=0.02 jitter=0.005 duration=3
+    urhil fault add protective_stop arm=left when.joint.index=1 when.joint.above=-1.2
+    urhil fault add --json '{"kind": "drop", "arm": "right", "channel": "rtde", "p": 0.1}' p=0.2
     urhil fault list | clear [ID] | log [--since N] | kinds | seed N      (--control URL)
     urhil proxy --upstream 127.0.0.2 --listen 127.0.0.9 [--control-port 8475]
 
-Parameters are ``key=value`` words right after the kind (before the options); a value is read as JSON when it parses (0.02, true, [1,2]) and as
-a string otherwise. ``--control`` defaults to $URHIL_CONTROL, else http://127.0.0.1:8474.
+A fault is written in the fault grammar of ``urhil.emulator.faults.spec`` (the console's ``add``
+reads the same words; ``urhil fault add --help`` prints it); the options follow the words.
+``--control`` defaults to $URHIL_CONTROL, else http://127.0.0.1:8474.
 """
 
 from __future__ import annotations
@@ -20,38 +21,28 @@ import sys
 import threading
 from typing import Any
 
+from urhil.emulator.faults.spec import grammar, parse_words, spec_words
+
 DEFAULT_CONTROL = "http://127.0.0.1:8474"
+# Options of earlier versions, each the same as a word of the grammar (--arm left: arm=left).
+ALIAS_FLAGS = {"arm": "arm", "channel": "channel", "direction": "direction", "at": "at", "after": "after",
+               "duration": "duration", "every": "repeat.every", "count": "repeat.count", "when": "when",
+               "seed": "seed", "name": "name", "framing": "framing"}
 
 
-def _value(text: str) -> Any:
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError:
-        return text
-
-
-def spec_from_args(args: argparse.Namespace) -> dict[str, Any]:
-    spec: dict[str, Any] = json.loads(args.json) if args.json else {}
-    if not isinstance(spec, dict):
+def specs_from_args(args: argparse.Namespace) -> list[dict[str, Any]]:
+    """The specs ``urhil fault add`` sends: the file's, or the words over ``--json``."""
+    words = list(args.words) + list(args.alias_words or ())
+    if args.file:
+        if words or args.json:
+            raise ValueError("--file holds whole specs: give no words or --json with it")
+        with open(args.file, encoding="utf-8") as fh:
+            loaded = json.load(fh)
+        return loaded if isinstance(loaded, list) else [loaded]
+    base = json.loads(args.json) if args.json else None
+    if base is not None and not isinstance(base, dict):
         raise ValueError("--json takes one fault spec (a JSON object)")
-    if args.kind:
-        spec["kind"] = args.kind
-    for key in ("arm", "direction", "at", "after", "duration", "seed", "name", "framing"):
-        v = getattr(args, key)
-        if v is not None:
-            spec[key] = v
-    if args.channel:
-        spec["channel"] = args.channel[0] if len(args.channel) == 1 else args.channel
-    if args.when:
-        spec["when"] = json.loads(args.when)
-    if args.every is not None:
-        spec["repeat"] = {"every": args.every, **({"count": args.count} if args.count else {})}
-    for kv in args.params:
-        if "=" not in kv:
-            raise ValueError(f"parameter {kv!r} is not key=value")
-        k, v = kv.split("=", 1)
-        spec[k] = _value(v)
-    return spec
+    return [parse_words(words, base)]
 
 
 def _client(args: argparse.Namespace):
@@ -60,50 +51,72 @@ def _client(args: argparse.Namespace):
     return ControlClient(args.control or os.environ.get("URHIL_CONTROL") or DEFAULT_CONTROL)
 
 
-def _fault(args: argparse.Namespace) -> int:  # noqa: C901 - to split (#11)
+def fault_line(f: dict[str, Any]) -> str:
+    """One fault of the list: id, state and its spec in the words that add it again."""
+    try:
+        words = " ".join(spec_words(f["spec"]))
+    except ValueError:
+        words = json.dumps(f["spec"])
+    return f"{f['id']}  {f['kind']:<18} {f['state']:<8} {words}  {f['stats']}"
+
+
+def log_line(e: dict[str, Any]) -> str:
+    times = " ".join(f"{a}={t:.3f}" for a, t in e["arm_time"].items() if t is not None)
+    where = f" {','.join(e.get('channels', []))} {e.get('direction', '')}" if "channels" in e else ""
+    detail = f" {json.dumps(e['detail'])}" if "detail" in e else ""
+    return (f"#{e['seq']} cycle {e['cycle']} t={e['time']:.3f} {times} {e['id']} "
+            f"{e['kind']} {e['event']} [{','.join(e['arms'])}]{where}{detail}")
+
+
+def _add(c, args: argparse.Namespace) -> None:
+    for fid in c.add_faults(specs_from_args(args)):
+        print(fid)
+
+
+def _list(c, args: argparse.Namespace) -> None:
+    faults = c.faults()
+    if args.as_json:
+        print(json.dumps(faults, indent=2))
+        return
+    for f in faults:
+        print(fault_line(f))
+    if not faults:
+        print("no faults")
+
+
+def _clear(c, args: argparse.Namespace) -> None:
+    for fid in c.clear_faults(args.id):
+        print(f"cleared {fid}")
+
+
+def _log(c, args: argparse.Namespace) -> None:
+    entries = c.fault_log(args.since)
+    if args.as_json:
+        print(json.dumps(entries, indent=2))
+        return
+    for e in entries:
+        print(log_line(e))
+
+
+def _kinds(c, args: argparse.Namespace) -> None:
+    for kind, k in c.fault_kinds().items():
+        shown = ", ".join(f"{n}={p['default']!r}" for n, p in k["params"].items())
+        print(f"{kind:<18} {k['family']:<6} {shown}")
+
+
+def _seed(c, args: argparse.Namespace) -> None:
+    c.set_fault_seed(args.seed_value)
+    print(f"campaign seed {args.seed_value}")
+
+
+ACTIONS = {"add": _add, "list": _list, "clear": _clear, "log": _log, "kinds": _kinds, "seed": _seed}
+
+
+def _fault(args: argparse.Namespace) -> int:
     from urhil.emulator.control_client import ControlError
 
     try:
-        c = _client(args)
-        if args.action == "add":
-            if args.file:
-                with open(args.file, encoding="utf-8") as fh:
-                    loaded = json.load(fh)
-            else:
-                loaded = [spec_from_args(args)]
-            for fid in c.add_faults(loaded if isinstance(loaded, list) else [loaded]):
-                print(fid)
-        elif args.action == "list":
-            faults = c.faults()
-            if args.as_json:
-                print(json.dumps(faults, indent=2))
-            for f in [] if args.as_json else faults:
-                params = {k: v for k, v in f["spec"].items() if k != "kind"}
-                print(f"{f['id']}  {f['kind']:<18} {f['state']:<8} {json.dumps(params)}  {f['stats']}")
-            if not faults and not args.as_json:
-                print("no faults")
-        elif args.action == "clear":
-            for fid in c.clear_faults(args.id):
-                print(f"cleared {fid}")
-        elif args.action == "log":
-            entries = c.fault_log(args.since)
-            if args.as_json:
-                print(json.dumps(entries, indent=2))
-            else:
-                for e in entries:
-                    times = " ".join(f"{a}={t:.3f}" for a, t in e["arm_time"].items() if t is not None)
-                    where = f" {','.join(e.get('channels', []))} {e.get('direction', '')}" \
-                        if "channels" in e else ""
-                    detail = f" {json.dumps(e['detail'])}" if "detail" in e else ""
-                    print(f"#{e['seq']} cycle {e['cycle']} t={e['time']:.3f} {times} {e['id']} "
-                          f"{e['kind']} {e['event']} [{','.join(e['arms'])}]{where}{detail}")
-        elif args.action == "kinds":
-            for kind, k in c.fault_kinds().items():
-                shown = ", ".join(f"{n}={p['default']!r}" for n, p in k["params"].items())
-                print(f"{kind:<18} {k['family']:<6} {shown}")
-        elif args.action == "seed":
-            c.set_fault_seed(args.seed_value)
-            print(f"campaign seed {args.seed_value}")
+        ACTIONS[args.action](_client(args), args)
     except (ControlError, ValueError, OSError) as e:
         print(f"urhil fault: {e}", file=sys.stderr)
         return 2
@@ -170,23 +183,15 @@ def register(subparsers) -> None:
     def common(p) -> None:
         p.add_argument("--control", help=f"control endpoint URL (default $URHIL_CONTROL or {DEFAULT_CONTROL})")
 
-    add = fs.add_parser("add", help="add a fault: KIND key=value ... (see `urhil fault kinds`)")
-    add.add_argument("kind", nargs="?")
-    add.add_argument("params", nargs="*", help="parameters as key=value")
-    add.add_argument("--json", help="a whole fault spec as JSON")
+    add = fs.add_parser("add", help="add a fault: KIND key=value ... (see `urhil fault kinds`)",
+                        description="Add a fault, written in the fault grammar:", epilog=grammar(),
+                        formatter_class=argparse.RawDescriptionHelpFormatter)
+    add.add_argument("words", nargs="*", metavar="KIND key=value", help="the fault, as words")
+    add.add_argument("--json", help="a whole fault spec as JSON (the words override its fields)")
     add.add_argument("--file", help="a JSON file with one spec or a list of specs")
-    add.add_argument("--arm")
-    add.add_argument("--channel", action="append", help="repeat for several channels")
-    add.add_argument("--direction", choices=["to_arm", "from_arm", "both"])
-    add.add_argument("--at", type=float, help="cell time, s")
-    add.add_argument("--after", type=float, help="delay from now, s")
-    add.add_argument("--duration", type=float, help="s, then cleared")
-    add.add_argument("--every", type=float, help="repeat every s")
-    add.add_argument("--count", type=int, help="number of repeats")
-    add.add_argument("--when", help="a condition as JSON")
-    add.add_argument("--seed", type=int)
-    add.add_argument("--name")
-    add.add_argument("--framing", help="program sockets: raw, line, fixed:<bytes>")
+    for flag, key in ALIAS_FLAGS.items():
+        add.add_argument(f"--{flag}", dest="alias_words", action="append", help=argparse.SUPPRESS,
+                         type=lambda v, key=key: f"{key}={v}")
     for name in ("list", "log"):
         p = fs.add_parser(name)
         p.add_argument("--json", dest="as_json", action="store_true")
