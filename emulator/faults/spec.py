@@ -235,9 +235,14 @@ def _kind(kind: Any, controller: bool) -> str:
 
 
 def _number(v: Any, what: str) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ValueError(f"{what} must be a number, got {v!r}")
-    return float(v)
+    if not isinstance(v, bool) and isinstance(v, (int, float)):
+        try:
+            x = float(v)
+        except OverflowError:  # an integer beyond any float
+            x = math.inf
+        if math.isfinite(x):
+            return x
+    raise ValueError(f"{what} must be a number, got {v!r}")
 
 
 def _params(kind: str, k: Kind, raw: dict) -> dict[str, Any]:
@@ -362,9 +367,10 @@ def _timing(spec: Spec, raw: dict) -> None:
         raise ValueError(f"repeat.every must be > 0, got {rep['every']!r}")
     if rep.get("count") is not None:
         c = rep["count"]
-        if isinstance(c, bool) or not isinstance(c, int) or c < 1:
+        if isinstance(c, bool) or not isinstance(c, (int, float)) or not math.isfinite(c) or c < 1 \
+                or c != int(c):
             raise ValueError(f"repeat.count must be a positive integer, got {c!r}")
-        spec.repeat_count = c
+        spec.repeat_count = int(c)
     if spec.duration is not None and spec.duration >= spec.repeat_every:
         raise ValueError("duration must be shorter than repeat.every")
 

@@ -7,7 +7,7 @@
     urhil proxy --upstream 127.0.0.2 --listen 127.0.0.9 [--control-port 8475]
 
 A fault is written in the fault grammar of ``urhil.emulator.faults.spec`` (the console's ``add``
-reads the same words; ``urhil fault add --help`` prints it); the options follow the words.
+reads the same words; ``urhil fault add --help`` prints it), before or after the options.
 ``--control`` defaults to $URHIL_CONTROL, else http://127.0.0.1:8474.
 """
 
@@ -176,9 +176,24 @@ def _proxy(args: argparse.Namespace) -> int:
     return 0
 
 
+class _WordsAnywhere(argparse.ArgumentParser):
+    """A subcommand whose words may also follow its options (``add --json SPEC p=0.2``)."""
+
+    _intermixing = False
+
+    def parse_known_args(self, args=None, namespace=None):
+        if self._intermixing:  # parse_known_intermixed_args calls back here (Python < 3.13)
+            return super().parse_known_args(args, namespace)
+        self._intermixing = True
+        try:
+            return self.parse_known_intermixed_args(args, namespace)
+        finally:
+            self._intermixing = False
+
+
 def register(subparsers) -> None:
     f = subparsers.add_parser("fault", help="add, list and clear faults of a running cell or proxy")
-    fs = f.add_subparsers(dest="action", required=True)
+    fs = f.add_subparsers(dest="action", required=True, parser_class=_WordsAnywhere)
 
     def common(p) -> None:
         p.add_argument("--control", help=f"control endpoint URL (default $URHIL_CONTROL or {DEFAULT_CONTROL})")
