@@ -11,7 +11,9 @@ time ``now`` (integer ns, ``cycle * base period``) and whether its condition hol
     ACTIVE  --cleared by a user--> DONE
 
 The start time is ``at`` (cell time) or ``after`` (from the moment the fault was added), else
-at once. ``repeat.every`` starts the next occurrence that long after the previous one began.
+at once. ``repeat.every`` starts the next occurrence one period after the previous one was due:
+occurrences stay on their grid (start + k * every, each at the first cycle at or after it), and
+one that could not start on time (its condition did not hold) skips the grid points it missed.
 Conditions are read from the state the arms reported at the end of the previous cycle, so they
 are evaluated before any arm moves in this one: a run replayed on the virtual clock fires on the
 same cycle. A condition that holds re-arms only after it stopped holding (it fires when the
@@ -74,7 +76,7 @@ class Schedule:
         self.duration_ns = None if duration is None else round(duration * NS)
         if one_shot and self.duration_ns is None:
             self.duration_ns = 0
-        self.every_ns = None if every is None else round(every * NS)
+        self.every_ns = None if every is None else max(1, round(every * NS))
         self.count = count
         self.conditional = conditional
         self.state = S.WAITING
@@ -98,7 +100,7 @@ class Schedule:
             self.occurrences += 1
             self.armed = not self.conditional
             if self.every_ns is not None:
-                self.next_start = max(self.next_start + self.every_ns, now + 1)
+                self._next_on_grid(now)
             return "inject"
         if self.state is S.ACTIVE and self.duration_ns is not None:
             assert self.started_ns is not None
@@ -109,6 +111,16 @@ class Schedule:
         if self.state is S.ACTIVE and not condition and self.conditional:
             self.armed = True  # conditions re-arm while the fault is still on
         return None
+
+    def _next_on_grid(self, now: int) -> None:
+        """The next start one period on; after a late start, the first grid point after ``now``
+        (missed occurrences are skipped, not run in a burst)."""
+        every = self.every_ns
+        assert every is not None
+        nxt = self.next_start + every
+        if nxt <= now:
+            nxt += (now - nxt) // every * every + every
+        self.next_start = nxt
 
     def clear(self) -> bool:
         """A user clears it; True when it was active (a clearance to apply)."""
