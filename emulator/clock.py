@@ -3,6 +3,8 @@
 The cell is a discrete-time controller; it never reads the wall clock itself. A clock decides
 when cycle ``n`` may begin: ``RealTimeClock`` at wall time ``start + n * period``, ``VirtualClock``
 as soon as it has been granted cycles (lockstep, or free-running as fast as the CPU allows).
+All three answer ``wait_for_cycle(n, stop)`` and ``elapsed()``. The wall clock they read (``now``,
+and ``sleep`` for the real-time one) is a parameter, so a test can drive them on its own time.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ from __future__ import annotations
 import collections
 import threading
 import time
+from collections.abc import Callable
 
 
 class RealTimeClock:
@@ -19,8 +22,11 @@ class RealTimeClock:
     resync_after = 0.25  # s behind the grid before re-anchoring
     spin = 150e-6  # s before the deadline spent spinning instead of sleeping
 
-    def __init__(self, period: float) -> None:
+    def __init__(self, period: float, now: Callable[[], float] = time.perf_counter,
+                 sleep: Callable[[float], None] = time.sleep) -> None:
         self.period = period
+        self._now = now
+        self._sleep = sleep
         self._start: float | None = None
         self.late_cycles = 0  # cycles that started after their deadline
         self.resyncs = 0
@@ -28,7 +34,7 @@ class RealTimeClock:
 
     def wait_for_cycle(self, n: int, stop: threading.Event | None = None) -> bool:
         """Block until cycle ``n`` may start. False if ``stop`` was set meanwhile."""
-        now = time.perf_counter()
+        now = self._now()
         if self._start is None:
             self._start = now - n * self.period
         deadline = self._start + n * self.period
@@ -42,7 +48,7 @@ class RealTimeClock:
             self.lateness.append(late)
             return True
         while True:
-            now = time.perf_counter()
+            now = self._now()
             remaining = deadline - now
             if remaining <= 0:
                 self.lateness.append(now - deadline)
@@ -52,10 +58,10 @@ class RealTimeClock:
             if remaining > self.spin:
                 # Sleep in slices so a stop request is noticed; wake a little early, because
                 # the kernel's timer slack and scheduling overshoot a sleep by ~50-100 us.
-                time.sleep(min(remaining - self.spin, 0.05))
+                self._sleep(min(remaining - self.spin, 0.05))
 
     def elapsed(self) -> float:
-        return 0.0 if self._start is None else time.perf_counter() - self._start
+        return 0.0 if self._start is None else self._now() - self._start
 
 
 class VirtualClock:
@@ -95,10 +101,12 @@ class LockstepClock:
 
     stall_timeout = 2.0
 
-    def __init__(self, period: float, ready, pump) -> None:
+    def __init__(self, period: float, ready: Callable[[], bool], pump: Callable[[float], None],
+                 now: Callable[[], float] = time.perf_counter) -> None:
         self.period = period
         self.ready = ready
         self.pump = pump
+        self._now = now
         self.stalls = 0
 
     def wait_for_cycle(self, n: int, stop: threading.Event | None = None) -> bool:
@@ -106,7 +114,7 @@ class LockstepClock:
         while not self.ready():
             if stop is not None and stop.is_set():
                 return False
-            now = time.perf_counter()
+            now = self._now()
             if deadline is None:
                 deadline = now + self.stall_timeout
             elif now > deadline:
