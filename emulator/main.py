@@ -173,10 +173,12 @@ def run(args: argparse.Namespace) -> int:
     # Before anything listens: a Ctrl-C at any moment after this ends in a clean stop.
     signal.signal(signal.SIGINT, lambda signum, frame: stop.set())
     signal.signal(signal.SIGTERM, lambda signum, frame: stop.set())
-    recorder_cls = None
+    recorder_cls: Any = None
     if args.record or args.viz:
         try:
-            from urhil.emulator.viz import CellRecorder as recorder_cls
+            from urhil.emulator import viz
+
+            recorder_cls = viz.CellRecorder  # rerun-sdk (the viz extra) loads here
         except ImportError as e:
             print(f"{PROG}: {e}", file=sys.stderr)
             return 2

@@ -28,7 +28,7 @@ def paired_trace(emu, t_from: float, t_to: float = math.inf) -> list[tuple[float
         if boots[-1] and e[0] <= boots[-1][-1][0]:
             boots.append([])
         boots[-1].append(e)
-    left = next((b for b in reversed(boots) if b and b[0][0] <= t_to), [])
+    left: list[tuple] = next((b for b in reversed(boots) if b and b[0][0] <= t_to), [])
     left = [e for e in left if e[0] <= t_to]
     if not left:
         return []
