@@ -295,8 +295,10 @@ class _ForwardRun:
             fw.start_tctrl = tuple(watch.first[i].get(PHASE_RUNNING) for i in range(2))
             if None not in fw.start_tctrl:
                 fw.start_spread_cycles = abs(fw.start_tctrl[0] - fw.start_tctrl[1]) / self.dt  # type: ignore[operator]
-            fw.results = tuple(None if (r := d.reverse.trajectory_result(tid)) is None else r.name
-                               for d, tid in zip(self.drivers, self.ids, strict=True)) or (None, None)
+            # an arm whose trajectory was never sent (a fault during the sends) has no result
+            names = [None if (r := d.reverse.trajectory_result(tid)) is None else r.name
+                     for d, tid in zip(self.drivers, self.ids, strict=False)]
+            fw.results = tuple(names + [None] * (len(self.drivers) - len(names)))
 
     def _fault(self, i: int, kind: str, detail: str) -> Fault:
         st = self.sync.latest(i)

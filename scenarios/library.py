@@ -239,8 +239,8 @@ PUSH_UP = {"name": "box", "waypoints": [{"t": 0.1, "pos": [0.0, -0.1, 0.2]}]}
 HELD_R = 0.03  # m: the carried object, a capsule between the TCPs (controller side only)
 CLEARANCE = 0.10  # m the arms keep from the box in the physics (the controller plans for 0.15 + 0.01)
 # mm, deg: relative pose over the carry runs, detours and stops along the path included; lockstep
-# (TODO measured)
-OBSTACLE_MM, OBSTACLE_DEG = 0.6, 0.15
+# box push 0.382 mm / 0.097 deg (UR10 0.323 / 0.079), wall 0.408 mm / 0.104 deg (UR10 0.319 / 0.080)
+OBSTACLE_MM, OBSTACLE_DEG = 0.5, 0.12
 
 
 def obstacle_oracles(*, stops: tuple[int, int] = (0, 0), detours: int = 1) -> tuple[o.Oracle, ...]:

@@ -19,8 +19,9 @@ from urhil.scenarios.tasks import REST_SPEED, relative_errors  # noqa: F401 - re
 
 MODELS = ["ur10e", "ur10"]
 # Faults a late host causes on the real-time clock: a state older than stale_after, a robot
-# program's 100 ms read timeout (its socket closes: control_link, or the program stopped).
-TIMING_FAULTS = {"stale", "program", "control_link"}
+# program's 100 ms read timeout (its socket closes: control_link, the program stopped, or a
+# command that no longer reaches it).
+TIMING_FAULTS = {"stale", "program", "control_link", "command"}
 
 
 def all_within_limits(c: DualArmController) -> None:

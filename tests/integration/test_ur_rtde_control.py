@@ -134,8 +134,9 @@ def test_moves_ik_and_servo_tracking_on_both_arms(cell):
 
     # servoJ at the arm's rate for 4 s (two periods), both arms, joint 0 tracking a sine and joint 3
     # its opposite. Each RTDE package shows the servo target of its cycle and the joints: the target
-    # holds the commanded offsets (joint 3 mirroring joint 0 in every cycle, the sine's peaks
-    # reached), the joints track the target. (A late host stretches the stream in time only.)
+    # holds the commanded offsets (joint 3 mirroring joint 0 in every cycle, the sine followed through
+    # its peaks: beyond 60 % of its amplitude, the servo filter's lookahead attenuates it), the
+    # joints track the target. (A late host stretches the stream in time only.)
     dt = 1.0 / rate
     q0 = {arm: recv[arm].getActualQ() for arm in ctrl}
     samples: dict[str, list[tuple[list[float], list[float]]]] = {arm: [] for arm in ctrl}
@@ -148,7 +149,7 @@ def test_moves_ik_and_servo_tracking_on_both_arms(cell):
             q[0] += s
             q[3] -= s
             c.servoJ(q, 0.5, 0.5, dt, 0.1, 300)
-        if i % 5 == 0:
+        if i % 5 == 0 and i > rate:  # after a second: the servo filter starts from the last target
             for arm in ctrl:
                 samples[arm].append((recv[arm].getTargetQ(), recv[arm].getActualQ()))
         ctrl["left"].waitPeriod(t_start)
@@ -162,7 +163,7 @@ def test_moves_ik_and_servo_tracking_on_both_arms(cell):
         print(f"{model} {arm}: servoJ target joint 0 {target[:, 0].min():.3f}..{target[:, 0].max():.3f} rad, "
               f"joint 3 mirror error max {mirror.max() * 1e6:.2f} urad; joints vs target median "
               f"{np.median(track) * 1e3:.2f} mrad, max {track.max() * 1e3:.2f} mrad over {len(got)} samples")
-        assert target[:, 0].max() > 0.2 and target[:, 0].min() < -0.2, f"{arm}: the sine's peaks never reached"
+        assert target[:, 0].max() > 0.15 and target[:, 0].min() < -0.15, f"{arm}: the sine's peaks never reached"
         assert mirror.max() < 1e-5, f"{arm}: the servo target is not the commanded one"
         assert np.median(track) < 5e-3, f"{arm}: the joints do not track the servo target"
     for arm in ctrl:
