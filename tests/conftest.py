@@ -16,7 +16,6 @@ REALTIME_MODULES = (
     "tests/integration/test_controller_realtime.py",
     "tests/integration/test_controller_urrtde.py",
     "tests/integration/test_controller_urrtde_faults.py",
-    "tests/integration/test_controller_cli.py",
     "tests/integration/test_demo.py",
     "tests/integration/test_ur_rtde_control.py",
     "tests/integration/test_controller_forward.py",
@@ -26,14 +25,15 @@ REALTIME_MODULES = (
 
 # Lockstep cells (the controller steps the emulator's clock): CPU-bound, and each test starts its
 # own cell on leased addresses, so each test is a unit of work of its own, spread over both
-# workers beside the real-time group.
+# workers beside the real-time group. (test_controller_cli.py: ``control`` on a lockstep cell;
+# ``status`` only samples a second of RTDE, no control loop.)
 SPREAD_MODULES = (
+    "tests/integration/test_controller_cli.py",
     "tests/scenarios/test_library.py",
     "tests/scenarios/test_obstacles.py",
     "tests/scenarios/test_replay.py",
     "tests/integration/test_controller.py",
     "tests/integration/test_controller_faults.py",
-    "tests/integration/test_controller_lockstep.py",
 )
 
 # xdist groups (used by --dist loadgroup; without xdist the marks do nothing):

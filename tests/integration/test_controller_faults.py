@@ -5,8 +5,8 @@ resumed carry keeps the relative pose; the same bounds as the scenario library's
 mirror cases (rtde_disconnect_right, command_stall_left).
 
 Faults: the RTDE link dropped (``disconnect``), the robot program's command socket stalled (the
-robot-side read timeout stops that arm by itself), 50 ms of added latency on RTDE and the command
-socket (states older than the supervisor's default 40 ms ``stale_after``). The real-time
+robot-side read timeout stops that arm by itself), 50 ms of added latency on the RTDE output and
+the command socket (states older than the supervisor's default 40 ms ``stale_after``). The real-time
 figures (reaction in host time, stop times on a loaded host) are bench/controller_faults.py's.
 """
 
@@ -28,9 +28,13 @@ SCENARIOS = [
              stop_and_recover("right", {"program", "control_link", "stale"}, {"left": HOLD, "right": HOLD},
                               kind="stall")),
     # The right arm's states arrive 50 ms late: stale past the default 40 ms; its program's commands
-    # 50 ms late too (below its 100 ms read timeout). The left arm's stream goes on.
-    Scenario("latency_50ms_right", "50 ms of latency on the right arm's RTDE and command socket for 1.5 s",
-             ({"kind": "latency", "arm": "right", "channel": ["rtde", CMD_SOCKET], "delay": 0.05, "duration": 1.5},),
+    # 50 ms late too (below its 100 ms read timeout). The left arm's stream goes on. (RTDE from the
+    # arm only: the lockstep cell waits for the controller's answer to each state, which a delay
+    # toward the arm would hold back for 25 cycles, each then let go by the cell's stall limit.)
+    Scenario("latency_50ms_right", "50 ms of latency on the right arm's RTDE output and command socket for 1.5 s",
+             ({"kind": "latency", "arm": "right", "channel": "rtde", "direction": "from_arm", "delay": 0.05,
+               "duration": 1.5},
+              {"kind": "latency", "arm": "right", "channel": CMD_SOCKET, "delay": 0.05, "duration": 1.5}),
              stop_and_recover("right", {"stale"}, {"left": HOLD, "right": HOLD}, kind="latency"),
              stale_after=None),
 ]

@@ -91,7 +91,7 @@ def cell(request, _cells, emulator_pool):
         c = holder["cell"] = Cell(emulator_pool.get(args), model)
     assert c.ready()
     yield c.emu, c.model, c.rate, c.ctrl, c.recv
-    if node_failed(request.node):  # a rerun or the next test gets a fresh process
+    if node_failed(request.node):  # the next test gets a fresh process
         holder.pop("cell").close()
         emulator_pool.drop(args)
 
