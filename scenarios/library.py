@@ -64,8 +64,8 @@ def other(arm: str) -> str:
 
 
 def stop_and_recover(arm: str, kinds: set[str], decel: dict[str, float], *, healthy_stream: bool = True,
-                     kind: str | None = None) -> tuple[o.Oracle, ...]:
-    out = [o.fault_reported(arm, kinds), o.both_stopped_within(STOP_MS, decel=decel),
+                     kind: str | None = None, delay: dict[str, float] | None = None) -> tuple[o.Oracle, ...]:
+    out = [o.fault_reported(arm, kinds), o.both_stopped_within(STOP_MS, decel=decel, delay=delay),
            o.task_completed(min_recoveries=1), o.relative_pose_error(REL_MM, REL_DEG, realtime=REL_REALTIME),
            o.within_limits(), o.commands_continuous(), o.no_collision()]
     if healthy_stream:

@@ -81,15 +81,19 @@ def speed_at(trace: list[tuple[float, list[float]]], t: float, period: float) ->
 
 
 def both_stopped_within(ms: float, arms: tuple[str, ...] = ("left", "right"),
-                        decel: Mapping[str, float] | None = None, lockstep_ms: float | None = None) -> Oracle:
+                        decel: Mapping[str, float] | None = None, lockstep_ms: float | None = None,
+                        delay: Mapping[str, float] | None = None) -> Oracle:
     """Both arms stopped (physics trace) soon after the first fault's news, and staying stopped
     for ``HOLD_AFTER`` s more (or until the next run started, if sooner).
 
     Lockstep (controller time: the same figure on any host), ``decel`` given: each arm's braking
     is over (every joint below ``STOPPED_SPEED``) within its braking time plus one cycle, the
     braking time being its fastest joint's speed at the news over ``decel[arm]``, the deceleration
-    of the stop that arm gets (rad/s²); ``lockstep_ms`` instead: within that many ms. Real time:
-    at rest (``REST_SPEED``) within ``ms`` of the news (the host's stalls add to it)."""
+    of the stop that arm gets (rad/s²), plus ``delay[arm]`` (s) where the fault itself holds the
+    stop back (a stale limit's news is the last state seen, the stop follows once it is that
+    late; a latency on the command socket delays the hold). ``lockstep_ms`` instead: within that
+    many ms. Real time: at rest (``REST_SPEED``) within ``ms`` of the news (the host's stalls add
+    to it)."""
     def bounds(rec, t_news: dict[str, float], period: float) -> dict[str, float]:
         if not rec.lockstep:
             return {a: ms * 1e-3 for a in arms}
@@ -98,7 +102,7 @@ def both_stopped_within(ms: float, arms: tuple[str, ...] = ("left", "right"),
         out = {}
         for arm in arms:
             v = speed_at(rec.traces[arm], t_news[arm], period)
-            out[arm] = math.inf if v is None else v / decel[arm] + period
+            out[arm] = math.inf if v is None else v / decel[arm] + period + (delay or {}).get(arm, 0.0)
         return out
 
     def f(rec) -> Verdict:

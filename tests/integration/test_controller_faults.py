@@ -18,6 +18,7 @@ from urhil.scenarios.library import CMD_SOCKET, HOLD, stop_and_recover
 from urhil.scenarios.runner import format_report, run
 
 pytestmark = pytest.mark.integration
+LATENCY = 0.05  # s
 
 SCENARIOS = [
     Scenario("rtde_disconnect_left", "the left arm's RTDE connection closed (FIN) mid-carry",
@@ -32,10 +33,13 @@ SCENARIOS = [
     # arm only: the lockstep cell waits for the controller's answer to each state, which a delay
     # toward the arm would hold back for 25 cycles, each then let go by the cell's stall limit.)
     Scenario("latency_50ms_right", "50 ms of latency on the right arm's RTDE output and command socket for 1.5 s",
-             ({"kind": "latency", "arm": "right", "channel": "rtde", "direction": "from_arm", "delay": 0.05,
+             ({"kind": "latency", "arm": "right", "channel": "rtde", "direction": "from_arm", "delay": LATENCY,
                "duration": 1.5},
-              {"kind": "latency", "arm": "right", "channel": CMD_SOCKET, "delay": 0.05, "duration": 1.5}),
-             stop_and_recover("right", {"stale"}, {"left": HOLD, "right": HOLD}, kind="latency"),
+              {"kind": "latency", "arm": "right", "channel": CMD_SOCKET, "delay": LATENCY, "duration": 1.5}),
+             # the news is the last state seen, 50 ms before the stale limit acts; the right arm's
+             # hold then waits 50 ms on its command socket (measured: left 178 ms, right 228 ms)
+             stop_and_recover("right", {"stale"}, {"left": HOLD, "right": HOLD}, kind="latency",
+                              delay={"left": LATENCY, "right": 2 * LATENCY}),
              stale_after=None),
 ]
 
