@@ -34,12 +34,8 @@ from urhil.scenarios.tasks import collision_goal, standard_carry
 log = logging.getLogger(__name__)
 ARMS = ("left", "right")
 LOCKSTEP_START = 63.0  # s controller time of the first run (lockstep): setup ends near 61 s (boot at 60 s)
-# s of wall time an obstacle cell waits for the controller's answer (default 2; not for the other
-# scenarios: a restarted arm's lockstep client is given up on after the default). A global replan
-# inside one held cycle takes 1.5-2 s on an idle host and 15x that on one loaded 15-fold (seen: a
-# cell that went on after 30 s, an RTDE gap of 32 cycles, a different run): the limit only guards
-# against a dead controller, and this one lives in the runner's own process.
-LOCKSTEP_STALL = 300.0
+LOCKSTEP_STALL = 30.0  # s of wall time an obstacle cell waits for the controller's answer (default 2;
+# not for the other scenarios: a restarted arm's lockstep client is given up on after the default)
 INJECT_LEAD = 0.04  # s of cell time from the trigger cycle to the injection (lockstep, >= 2 cycles)
 
 
