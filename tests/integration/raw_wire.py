@@ -209,8 +209,9 @@ def rtde_package(ptype: bytes | int, payload: bytes = b"") -> bytes:
 
 
 class RawRTDE:
-    def __init__(self, host: str = LEFT, port: int = 30004, timeout: float = 5.0) -> None:
-        self.sock = connect(port, host, timeout)
+    def __init__(self, host: str = LEFT, port: int = 30004, timeout: float = 5.0,
+                 rcvbuf: int | None = None) -> None:
+        self.sock = connect(port, host, timeout, rcvbuf)
         self.buf = b""
         self.protocol = 1
 
@@ -305,11 +306,11 @@ class StreamWatch:
             if not self._stop.is_set():
                 self.error = e
 
-    def mark(self) -> tuple[int, float]:
-        return len(self.samples), time.monotonic()
+    def mark(self) -> int:
+        return len(self.samples)
 
-    def since(self, mark: tuple[int, float]) -> tuple[list[tuple[float, float]], float, float]:
-        return self.samples[mark[0]:], mark[1], time.monotonic()
+    def since(self, mark: int) -> list[tuple[float, float]]:
+        return self.samples[mark:]
 
     def close(self) -> None:
         self._stop.set()
