@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 from tests.integration.rtde_probe import RTDEProbe
-from tests.integration.wait import until, until_equal
+from tests.integration.wait import controller_time as now
+from tests.integration.wait import sees_data_younger_than, until, until_controller_time, until_equal
 
 rtde_receive = pytest.importorskip("rtde_receive")
 dashboard_client = pytest.importorskip("dashboard_client")
@@ -24,25 +25,11 @@ dashboard_client = pytest.importorskip("dashboard_client")
 STEP = 0.002
 
 
-def now(emu, arm: str = "arm0") -> float:
-    """The arm's controller time."""
-    return emu.control.status()["arms"][arm]["time"]
-
-
 def event_time(emu, fid: str, event: str) -> float:
     """The arm's controller time at a fault's ``inject`` or ``clear``."""
     until(lambda: any(e["id"] == fid and e["event"] == event for e in emu.control.fault_log()), 60,
           f"the {event} of {fid} in the fault log")
     return next(e["arm_time"]["arm0"] for e in emu.control.fault_log() if e["id"] == fid and e["event"] == event)
-
-
-def sees_data_younger_than(emu, r, age: float) -> None:
-    """ur_rtde holds a package younger than ``age`` of controller time (the cell's time is read
-    first, so a slow read can only hide such a package, never invent one)."""
-    def young() -> bool:
-        t = now(emu)
-        return r.getTimestamp() > t - age
-    until(young, 60, f"ur_rtde data younger than {age} s")
 
 
 def start(shared_emulator, *extra: str):
@@ -201,7 +188,7 @@ def test_protective_stop_and_estop_agree_on_every_channel(shared_emulator):
         with pytest.raises(RuntimeError, match="5s"):
             d.unlockProtectiveStop()
         # A loaded host makes the cell lag the wall clock: wait out 5 s of controller time.
-        until(lambda: now(emu) > t_stop + 5.1, 120, "5 s of controller time after the stop")
+        until_controller_time(emu, t_stop + 5.1)
         d.unlockProtectiveStop()
         until_equal(r.getSafetyMode, 1, 60)
         assert d.safetymode() == "Safetymode: NORMAL"
@@ -213,7 +200,7 @@ def test_protective_stop_and_estop_agree_on_every_channel(shared_emulator):
         until_equal(d.robotmode, "Robotmode: POWER_OFF", 60)
         d.powerOn()
         t_on = now(emu)  # 1 s of controller time later (power-on would have left POWER_OFF by then) ...
-        until(lambda: now(emu) > t_on + 1.0, 60, "1 s of controller time after power on")
+        until_controller_time(emu, t_on + 1.0)
         assert d.robotmode() == "Robotmode: POWER_OFF"  # ... it is still refused until released
         emu.control.clear_faults(fid)
         until_equal(d.safetymode, "Safetymode: NORMAL", 60)

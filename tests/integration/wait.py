@@ -49,3 +49,25 @@ def until_equal(fn: Callable[[], T], want: T, timeout: float = 30.0, what: str |
     except Timeout as e:
         raise Timeout(f"{e.args[0].split('; last seen')[0]}; last seen: {seen[0]!r}") from None
     return seen[0]
+
+
+# -- controller time (the cell's own clock, in s) of an emulator process ----------------------
+
+def controller_time(emu, arm: str = "arm0") -> float:
+    """The arm's controller time now (its status over the control endpoint)."""
+    return emu.control.status()["arms"][arm]["time"]
+
+
+def until_controller_time(emu, t: float, arm: str = "arm0", timeout: float = 120.0) -> None:
+    """Wait until the arm's controller time has passed ``t``: a duration of the cell's clock,
+    which a loaded host stretches in wall time but never shortens."""
+    until(lambda: controller_time(emu, arm) > t, timeout, f"{arm}'s controller time past {t:.3f} s")
+
+
+def sees_data_younger_than(emu, receive, age: float, arm: str = "arm0") -> None:
+    """A ur_rtde receive interface holds a package younger than ``age`` s of controller time.
+    The cell's time is read first, so a slow read can only hide such a package, never invent one."""
+    def young() -> bool:
+        t = controller_time(emu, arm)
+        return receive.getTimestamp() > t - age
+    until(young, 60, f"ur_rtde data younger than {age} s")
