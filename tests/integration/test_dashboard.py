@@ -2,22 +2,21 @@
 
 from __future__ import annotations
 
-import time
-
 import pytest
+
+from tests.integration.wait import until, until_controller_time
 
 dashboard_client = pytest.importorskip("dashboard_client")
 
 INTO_THE_OTHER_ARM = [0.0, -0.5, 0.5, -1.57, -1.57, 0.0]
 
 
-def wait_for(fn, expected: str, timeout: float = 10.0) -> str:
-    end = time.monotonic() + timeout
-    while True:
+def wait_for(fn, expected: str, timeout: float = 60.0) -> str:
+    """``fn()``'s first answer that contains ``expected``."""
+    def answer() -> str:
         got = fn()
-        if expected in got or time.monotonic() > end:
-            return got
-        time.sleep(0.05)
+        return got if expected in got else ""
+    return until(answer, timeout, f"an answer with {expected!r}")
 
 
 @pytest.mark.parametrize("model", ["ur10", "ur10e"])
@@ -56,9 +55,7 @@ def test_power_on_brake_release_and_a_collision_stop(start_emulator, model):
             dash["left"].unlockProtectiveStop()
         assert dash["left"].safetymode() == "Safetymode: PROTECTIVE_STOP"
         # A loaded host makes the cell lag the wall clock: wait out 5 s of controller time.
-        end = time.monotonic() + 30.0
-        while emu.control.status()["arms"]["left"]["time"] < t_stop + 5.1 and time.monotonic() < end:
-            time.sleep(0.1)
+        until_controller_time(emu, t_stop + 5.1, "left")
         for d in dash.values():
             d.unlockProtectiveStop()
             assert d.safetymode() == "Safetymode: NORMAL"
@@ -66,14 +63,11 @@ def test_power_on_brake_release_and_a_collision_stop(start_emulator, model):
         # Recovered: the left arm can move back home (and gets there without another stop).
         home = [0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0]
         emu.control.move("left", home, v=0.5, a=1.0)
-        end = time.monotonic() + 10.0
-        while time.monotonic() < end:
+
+        def home_reached() -> bool:
             left = emu.control.status()["arms"]["left"]
-            if left["motion_done"] and max(abs(a - b) for a, b in zip(left["q_actual"], home, strict=True)) < 2e-3:
-                break
-            time.sleep(0.05)
-        else:
-            raise AssertionError(f"left arm not home: {left}")
+            return left["motion_done"] and max(abs(a - b) for a, b in zip(left["q_actual"], home, strict=True)) < 2e-3
+        until(home_reached, 60, "the left arm back home")
         assert dash["left"].safetymode() == "Safetymode: NORMAL"
     finally:
         for d in dash.values():
