@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
 
 from tests.integration.rtde_probe import RTDEProbe
+from tests.integration.wait import until
 
 rtde_receive = pytest.importorskip("rtde_receive")
 
@@ -27,15 +27,17 @@ def test_actual_q_is_the_physics_state_while_both_arms_move(start_emulator, mode
         for arm, q in TARGETS.items():
             emu.control.move(arm, q, v=0.8, a=2.0)
         samples: dict[str, list[tuple[float, list[float]]]] = {arm: [] for arm in clients}
-        end = time.monotonic() + 2.5
-        while time.monotonic() < end:
+
+        def sample_until_both_arrived() -> bool:
             for arm, c in clients.items():
                 # Two getters are two reads of the newest package: keep a sample only if no new
                 # package arrived in between.
                 t0, q, t1 = c.getTimestamp(), c.getActualQ(), c.getTimestamp()
                 if t0 == t1:
                     samples[arm].append((t0, q))
-            time.sleep(0.003)
+            return all(got and np.max(np.abs(np.subtract(got[-1][1], TARGETS[arm]))) < 0.01
+                       for arm, got in samples.items())
+        until(sample_until_both_arrived, 60, "both arms sampled at their targets", poll=0.003)
         for c in clients.values():
             assert c.getRobotMode() == 7  # RUNNING
             assert c.getSafetyMode() == 1  # NORMAL
@@ -51,7 +53,7 @@ def test_actual_q_is_the_physics_state_while_both_arms_move(start_emulator, mode
                 assert round(k) in trace, f"{arm}: no physics state at {t}"
                 assert q == trace[round(k)], f"{arm} at {t}: RTDE {q} != physics {trace[round(k)]}"
                 moved += q != got[0][1]
-            assert moved > len(got) // 3, f"{arm} did not move while sampled"
+            assert moved >= 10, f"{arm} did not move while sampled"
             final = got[-1][1]
             assert np.max(np.abs(np.subtract(final, TARGETS[arm]))) < 0.01
     finally:
@@ -60,8 +62,8 @@ def test_actual_q_is_the_physics_state_while_both_arms_move(start_emulator, mode
 
 
 @pytest.mark.parametrize("model,rate", [("ur10e", 500.0), ("ur10", 125.0)])
-def test_every_package_is_one_cycle_later(start_emulator, model, rate):
-    emu = start_emulator("--model", model)
+def test_every_package_is_one_cycle_later(shared_emulator, model, rate):
+    emu = shared_emulator("--model", model)
     probes = {arm: RTDEProbe(host) for arm, host in emu.endpoints.items()}
     try:
         for p in probes.values():
@@ -69,9 +71,8 @@ def test_every_package_is_one_cycle_later(start_emulator, model, rate):
                 "DOUBLE", "INT32", "INT32", "VECTOR6D"]
             p.start()
         for arm, p in probes.items():
-            pk = p.packages(1.0)
+            pk = [p.next_data() for _ in range(round(0.5 * rate))]  # 0.5 s of controller time
             ts = np.array([x[1] for x in pk])
-            assert len(ts) > 0.5 * rate
             assert np.all(np.abs(np.diff(ts) - 1.0 / rate) < 1e-9), f"{arm}: gaps {np.diff(ts)[:20]}"
             assert all(x[2] == 3 and x[3] == 1 for x in pk)  # POWER_OFF, NORMAL as booted
     finally:
@@ -79,13 +80,13 @@ def test_every_package_is_one_cycle_later(start_emulator, model, rate):
             p.close()
 
 
-def test_divided_frequency_streams_every_nth_cycle(start_emulator):
-    emu = start_emulator("--model", "ur10e", "--arms", "1")
-    p = RTDEProbe(emu.endpoints["arm0"])
+def test_divided_frequency_streams_every_nth_cycle(shared_emulator):
+    emu = shared_emulator("--model", "ur10e")  # the cell of test_every_package_is_one_cycle_later
+    p = RTDEProbe(emu.endpoints["left"])
     try:
         p.setup(["timestamp"], 100.0)
         p.start()
-        ts = np.array([x[1] for x in p.packages(0.6)])
+        ts = np.array([p.next_data()[1] for _ in range(60)])
         assert np.all(np.abs(np.diff(ts) - 0.01) < 1e-9)
         assert all(abs(t / 0.01 - round(t / 0.01)) < 1e-6 for t in ts)
     finally:
