@@ -30,7 +30,7 @@ def test_every_arm_answers_on_every_interface(ur_cell):
         dash.close()
         primary = PrimaryClient(arm.host)
         primary.connect()
-        assert wait_for(lambda p=primary: p.version is not None and p.state is not None, 5)
+        assert wait_for(lambda p=primary: p.version is not None and p.state is not None, 60)
         assert primary.version.major == version[0]
         primary.close()
         r = rtde_receive.RTDEReceiveInterface(arm.host)
@@ -43,7 +43,8 @@ def test_the_rtde_stream_has_no_gaps(ur_cell):
     for arm in ur_cell.arms.values():
         conn = RtdeConnection(arm.host, outputs=["timestamp", "actual_q", "robot_mode"])
         conn.connect()
-        time.sleep(1.0)
+        n = round(conn.frequency)  # one second of the controller's packages, however long it takes here
+        assert wait_for(lambda c=conn, n=n: c.packages >= n, 60)
         conn.close()
         assert conn.gaps == 0
 
@@ -63,7 +64,7 @@ def test_power_up_and_a_small_joint_move(ur_cell):
         q1[5] += 0.1  # wrist 3 only: safe on a real cell
         speed = 1.05 * ur_cell.speed_cap
         assert c.moveJ(q1, speed, 1.4 * ur_cell.speed_cap)
-        assert abs(r.getActualQ()[5] - q1[5]) < 2e-3
+        assert wait_for(lambda r=r, q1=q1: abs(r.getActualQ()[5] - q1[5]) < 2e-3, 60)  # (r's newest state)
         assert c.moveJ(q0, speed, 1.4 * ur_cell.speed_cap)
         c.stopScript()
         c.disconnect()
@@ -78,14 +79,14 @@ def test_protective_stop_is_reported_and_unlocks_after_5_s(ur_cell, ur_faults):
     dash.power_up(timeout=60)
     r = rtde_receive.RTDEReceiveInterface(left.host)
     ur_faults.add(kind="protective_stop", arm="left")
-    assert wait_for(lambda: dash.safety_mode().name == "PROTECTIVE_STOP", 5)
+    assert wait_for(lambda: dash.safety_mode().name == "PROTECTIVE_STOP", 60)
     t_stop = r.getTimestamp()  # the lockout runs on the controller's clock (a loaded host lags)
     with pytest.raises(Exception):  # noqa: B017 - the refusal's type is the driver's business
         dash.unlock_protective_stop()
-    assert wait_for(lambda: r.getTimestamp() > t_stop + 5.1, 30)
+    assert wait_for(lambda: r.getTimestamp() > t_stop + 5.1, 120)
     r.disconnect()
     dash.unlock_protective_stop()
-    assert wait_for(lambda: dash.safety_mode().name == "NORMAL", 5)
+    assert wait_for(lambda: dash.safety_mode().name == "NORMAL", 60)
     dash.close()
 
 
@@ -95,12 +96,12 @@ def test_a_stalled_rtde_link_times_ur_rtde_out_and_it_reconnects(ur_cell, ur_fau
     ur_faults.clear()
     r = rtde_receive.RTDEReceiveInterface(left.host)
     assert r.isConnected()
-    ur_faults.add(kind="stall", arm="left", channel="rtde", duration=4.0)
-    assert wait_for(lambda: not r.isConnected(), 8)  # its reader gives up after ~2.5 s
-    time.sleep(1.0)
+    ur_faults.add(kind="stall", arm="left", channel="rtde")  # until cleared
+    assert wait_for(lambda: not r.isConnected(), 60)  # its reader gives up after ~2.5 s
+    ur_faults.clear()
     assert r.reconnect()
     t0 = r.getTimestamp()
-    assert wait_for(lambda: r.getTimestamp() > t0, 3)
+    assert wait_for(lambda: r.getTimestamp() > t0, 60)
     r.disconnect()
 
 

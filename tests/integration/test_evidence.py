@@ -10,13 +10,19 @@ import subprocess
 import sys
 from pathlib import Path
 
+# A pytest of its own, without hypothesis' plugin (the suites it runs use none; its import is
+# seconds of each run on a loaded host).
+PYTEST = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-p", "no:hypothesispytest"]
+
 FAILING = '''
 import time
 import rtde_receive
 
 def test_that_fails_on_purpose(ur_cell):
     r = rtde_receive.RTDEReceiveInterface(ur_cell.arms["left"].host)
-    time.sleep(0.3)
+    t0, end = r.getTimestamp(), time.monotonic() + 60
+    while r.getTimestamp() < t0 + 0.05 and time.monotonic() < end:  # 25 packages or more on the wire
+        time.sleep(0.01)
     q = r.getActualQ()
     r.disconnect()
     assert q == "not a joint vector"
@@ -37,7 +43,7 @@ def test_a_failing_test_leaves_pcap_and_rrd(tmp_path):
     test_file = tmp_path / "test_fails.py"
     test_file.write_text(FAILING)
     evidence = tmp_path / "evidence"
-    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", str(test_file),
+    r = subprocess.run([*PYTEST, str(test_file),
                         "--ur-evidence", str(evidence)], capture_output=True, text=True, timeout=180,
                        cwd=tmp_path)
     assert r.returncode == 1, r.stdout + r.stderr
@@ -72,7 +78,9 @@ import rtde_receive
 def test_that_fails_on_purpose_on_real_arms(ur_cell, ur_faults):
     ur_faults.add(kind="latency", arm="left", channel="rtde", direction="from_arm", delay=0.02)
     r = rtde_receive.RTDEReceiveInterface(ur_cell.arms["left"].host)
-    time.sleep(0.3)
+    t0, end = r.getTimestamp(), time.monotonic() + 60
+    while r.getTimestamp() < t0 + 0.05 and time.monotonic() < end:  # 25 packages or more on the wire
+        time.sleep(0.01)
     q = r.getActualQ()
     r.disconnect()
     assert q == "not a joint vector"
@@ -86,7 +94,7 @@ def test_a_failing_test_on_real_arms_leaves_the_proxys_pcap(start_emulator, tmp_
     test_file = tmp_path / "test_fails_real.py"
     test_file.write_text(FAILING_REAL)
     evidence = tmp_path / "evidence"
-    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", str(test_file),
+    r = subprocess.run([*PYTEST, str(test_file),
                         "--ur-left", emu.endpoints["left"], "--ur-right", emu.endpoints["right"],
                         "--ur-evidence", str(evidence)], capture_output=True, text=True, timeout=180,
                        cwd=tmp_path)

@@ -9,10 +9,13 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
+# A pytest of its own, without hypothesis' plugin (the suites it runs use none; its import is
+# seconds of each run on a loaded host).
+PYTEST = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-p", "no:hypothesispytest"]
 
 
 def run_pytest(*args: str, timeout: float = 400) -> tuple[int, str]:
-    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-rs",
+    r = subprocess.run([*PYTEST, "-rs",
                         str(ROOT / "tests" / "hil"), *args], capture_output=True, text=True,
                        timeout=timeout, cwd=ROOT)
     return r.returncode, r.stdout + r.stderr
@@ -22,8 +25,8 @@ def counts(out: str) -> dict[str, int]:
     return {k: int(v) for v, k in re.findall(r"(\d+) (passed|failed|skipped|error)", out)}
 
 
-def test_the_hil_suite_against_arms_given_by_address(start_emulator):
-    emu = start_emulator("--model", "ur10e")
+def test_the_hil_suite_against_arms_given_by_address(shared_emulator):
+    emu = shared_emulator("--model", "ur10e")
     rc, out = run_pytest("--ur-left", emu.endpoints["left"], "--ur-right", emu.endpoints["right"],
                          "--ur-allow-motion", "--ur-speed-cap", "0.5")
     c = counts(out)
@@ -33,8 +36,8 @@ def test_the_hil_suite_against_arms_given_by_address(start_emulator):
     assert "never injected on real arms" in out and "needs an emulated arm" in out
 
 
-def test_real_arm_motion_needs_the_explicit_flag(start_emulator):
-    emu = start_emulator("--model", "ur10")
+def test_real_arm_motion_needs_the_explicit_flag(shared_emulator):
+    emu = shared_emulator("--model", "ur10e")  # the arms of the run above (the test is skipped before it connects)
     rc, out = run_pytest("--ur-left", emu.endpoints["left"], "--ur-right", emu.endpoints["right"],
                          "-k", "small_joint_move")
     assert rc == 0, out

@@ -13,8 +13,11 @@ One option set decides the target (as labgrid's environment file does):
 Fixtures: ``ur_cell`` (the target cell: arm handles, and for emulated cells the emulator's
 control client), ``ur_arm`` per-arm handles via ``ur_cell.arms``, ``ur_faults`` (the fault API:
 everything on emulated arms; on real arms only network faults, through a fault proxy the plugin
-puts in front of them). Markers say what a test needs; the plugin skips, with the reason, what
-a target cannot run:
+puts in front of them). One cell serves the whole session (each xdist worker its own), as real
+arms do: a test finds the arms as the last one left them (powered, moved) and brings them to the
+state it needs; faults are cleared after every test, and an emulated cell whose process died is
+started afresh. Markers say what a test needs; the plugin skips, with the reason, what a target
+cannot run:
 
     @pytest.mark.emulated_only      the test inspects emulator internals or physics
     @pytest.mark.needs_motion       the test moves the arms (real arms: only with --ur-allow-motion)
@@ -79,13 +82,41 @@ def pytest_runtest_setup(item: pytest.Item) -> None:
         pytest.skip("moves the arms: pass --ur-allow-motion to allow it on real arms")
 
 
+class _SessionCell:
+    """The session's cell, opened by the first test that asks for it."""
+
+    def __init__(self, config: pytest.Config) -> None:
+        self.config = config
+        self.cell: UrCell | None = None
+
+    def get(self) -> UrCell:
+        emulator = self.cell.emulator if self.cell is not None else None
+        if emulator is not None and emulator.proc.poll() is not None:
+            self.close()  # the emulator died (a test broke it): the next test gets a fresh one
+        if self.cell is None:
+            self.cell = open_cell(self.config)
+        return self.cell
+
+    def close(self) -> None:
+        if self.cell is not None:
+            self.cell.close()
+            self.cell = None
+
+
+@pytest.fixture(scope="session")
+def _ur_session_cell(request: pytest.FixtureRequest):
+    holder = _SessionCell(request.config)
+    yield holder
+    holder.close()  # an emulated cell writes its recording now: failed tests' evidence gets it
+
+
 @pytest.fixture
-def ur_cell(request: pytest.FixtureRequest):
-    """The target cell of this test: emulated in its own process unless real arms were given."""
-    cell: UrCell = open_cell(request.config)
+def ur_cell(request: pytest.FixtureRequest, _ur_session_cell: _SessionCell):
+    """The target cell: emulated in its own process unless real arms were given; one per session."""
+    cell = _ur_session_cell.get()
     request.node._ur_cell = cell
     yield cell
-    cell.close()
+    cell.faults.clear()
 
 
 @pytest.fixture

@@ -53,7 +53,7 @@ class UrCell:
     _faults: UrFaults | None = None
     _tmpdirs: list[Path] = field(default_factory=list)
     workdir: Path | None = None  # emulated cells: where the recording is written while it runs
-    evidence_dir: Path | None = None  # set when a test failed: close() completes it
+    evidence_dirs: list[Path] = field(default_factory=list)  # of the tests that failed: close() completes them
 
     @property
     def emulated(self) -> bool:
@@ -127,7 +127,7 @@ class UrCell:
                 pass
         if self.emulator is not None:
             (directory / "emulator.log").write_text("".join(self.emulator.lines))
-        self.evidence_dir = directory
+        self.evidence_dirs.append(directory)
         return directory
 
     def close(self) -> None:
@@ -141,8 +141,9 @@ class UrCell:
             self.emulator.stop()  # the emulator writes its recording as it stops
         if self.workdir is not None:
             rrd = self.workdir / "cell.rrd"
-            if self.evidence_dir is not None and rrd.exists():
-                shutil.copy(rrd, self.evidence_dir / "cell.rrd")
+            if rrd.exists():
+                for directory in self.evidence_dirs:
+                    shutil.copy(rrd, directory / "cell.rrd")
             shutil.rmtree(self.workdir, ignore_errors=True)
         for d in self._tmpdirs:
             shutil.rmtree(d, ignore_errors=True)
