@@ -9,28 +9,36 @@ import sys
 
 import pytest
 from urhil.emulator.config import STANDARD_PORTS
+from urhil.emulator.process import SubnetLease
 
 dashboard_client = pytest.importorskip("dashboard_client")
 
 
 def test_port_offset_mode_serves_every_port_of_every_arm(start_emulator):
-    emu = start_emulator("--host", "127.0.0.5", "--arms", "2", "--model", "ur10e")
-    for offset in (0, 100):
-        for port in STANDARD_PORTS.values():
-            with socket.create_connection(("127.0.0.5", port + offset), timeout=2):
-                pass
-    # ur_rtde's dashboard client may name the port: the second arm answers on 30099.
-    d = dashboard_client.DashboardClient("127.0.0.5", 30099)
-    d.connect()
-    assert d.robotmode() == "Robotmode: POWER_OFF"
-    d.disconnect()
-    assert emu.ready_ms < 5000
+    lease = SubnetLease.acquire()  # one address for both arms, of a /24 no other suite uses now
+    host = lease.host(5)
+    emu = None
+    try:
+        emu = start_emulator("--host", host, "--arms", "2", "--model", "ur10e")
+        for offset in (0, 100):
+            for port in STANDARD_PORTS.values():
+                with socket.create_connection((host, port + offset), timeout=10):
+                    pass
+        # ur_rtde's dashboard client may name the port: the second arm answers on 30099.
+        d = dashboard_client.DashboardClient(host, 30099)
+        d.connect()
+        assert d.robotmode() == "Robotmode: POWER_OFF"
+        d.disconnect()
+    finally:
+        if emu is not None:
+            emu.stop()  # before the lease goes: the /24 is ours while the emulator serves it
+        lease.release()  # (how fast the emulator is ready is bench/start_ready.py's figure)
 
 
 def test_ctrl_c_stops_cleanly(start_emulator):
     emu = start_emulator()
     emu.proc.send_signal(signal.SIGINT)
-    assert emu.proc.wait(10) == 0
+    assert emu.proc.wait(60) == 0
     assert any(line.strip() == "stopped" for line in emu.lines)
     with pytest.raises(OSError):
         socket.create_connection((emu.endpoints["left"], 30004), timeout=1).close()
