@@ -24,6 +24,8 @@ from urhil.emulator.protocols.rtde import InputClaims, InputsReceived, RTDEServe
 from urhil.emulator.protocols.rtde_fields import RTDEFieldCatalogue
 from urhil.emulator.version import CB3_DEFAULT, E_SERIES_DEFAULT, SoftwareVersion
 
+from tests.integration.wait import until
+
 pytestmark = pytest.mark.integration
 
 HOST = "127.0.0.9"
@@ -143,9 +145,9 @@ def run_client(code: str) -> dict:
 RECEIVE = f"""
 import json, time, rtde_receive
 r = rtde_receive.RTDEReceiveInterface({HOST!r}, 500.0)
-samples = []
-for _ in range(40):
-    samples.append((r.getTimestamp(), r.getActualQ()))
+samples, end = [], time.monotonic() + 60
+while (len(samples) < 40 or samples[-1][0] - samples[0][0] <= 0.1) and time.monotonic() < end:
+    samples.append((r.getTimestamp(), r.getActualQ()))  # until 0.1 s of ticks went by, however slowly
     time.sleep(0.005)
 r.disconnect()
 print(json.dumps({{"samples": samples}}))
@@ -176,7 +178,7 @@ print(json.dumps({{"ok": ok}}))
 def test_io_interface_inputs_reach_the_status_without_start() -> None:
     with LoopbackController(E_SERIES_DEFAULT).running() as ctrl:
         assert run_client(IO)["ok"] == [True, True, True]
-        time.sleep(0.05)
+        until(lambda: ctrl.status.registers.input_int[18] == 5, 60, "the last input applied")
     assert ctrl.status.io.digital_out == 0b10
     assert ctrl.status.speed_slider == 0.5
     assert ctrl.status.registers.input_int[18] == 5
