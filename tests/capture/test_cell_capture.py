@@ -17,6 +17,7 @@ from urhil.emulator.capture.recorder import ArmLog
 
 from tests.faults.wire import endpoint as wire_endpoint
 from tests.faults.wire import make_cell
+from tests.integration.wait import until
 
 scapy_all = pytest.importorskip("scapy.all")
 
@@ -130,11 +131,13 @@ def test_a_program_socket_is_captured_with_the_arm_as_the_client(tmp_path):
     srv.listen(1)
     port = srv.getsockname()[1]
     got: list[bytes] = []
+    sent = threading.Event()
 
     def serve() -> None:
         c, _ = srv.accept()
         c.sendall(struct.pack(">8i", 1000, 1, 2, 3, 4, 5, 6, 0))  # urcl reverse: IDLE
-        c.settimeout(3)
+        sent.set()
+        c.settimeout(30)
         try:
             while data := c.recv(64):
                 got.append(data)
@@ -149,10 +152,18 @@ def test_a_program_socket_is_captured_with_the_arm_as_the_client(tmp_path):
                 '  m = socket_read_binary_integer(8, "reverse_socket", 1.0)\n'
                 '  socket_send_int(m[1], "reverse_socket")\n  socket_close("reverse_socket")\nend\n')
         cell.arms["arm0"].run_program("rev", prog)
+        def waiting_for_the_pc() -> bool:  # the program's socket is open, the PC has not sent yet
+            return "reverse_socket" in cell.arms["arm0"].script_host.sockets.socks and not sent.is_set()
+
+        # The program connects, then waits 1 s of controller time for the PC's command: the cell's
+        # clock stands still until the PC's thread has sent it, however late that thread runs.
         for _ in range(400):
+            if waiting_for_the_pc():
+                until(sent.is_set, 60, "the PC's command sent")
             _spin(cell, 1)
             if got:
                 break
+        until(lambda: got, 60, "the arm's answer at the PC")
         _spin(cell, 20)
         files = cell.capture.dump(tmp_path)
     finally:

@@ -8,12 +8,13 @@ import shutil
 import socket
 import subprocess
 import sys
-import time
 import urllib.request
 from pathlib import Path
 
 import pytest
 from urhil.emulator.capture.decode import decode_file
+
+from tests.integration.wait import until
 
 rtde_receive = pytest.importorskip("rtde_receive")
 dashboard_client = pytest.importorskip("dashboard_client")
@@ -31,16 +32,28 @@ def _post(url: str, body: dict) -> dict:
         return json.loads(r.read())
 
 
-def _recv_for(sock: socket.socket, seconds: float) -> bytes:
+def _recv_until(sock: socket.socket, *wanted: bytes) -> bytes:
+    """What the socket receives until every one of ``wanted`` has come."""
     sock.settimeout(0.05)
-    out = b""
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
+    out = bytearray()
+
+    def arrived() -> bool:
         try:
-            out += sock.recv(65536)
+            out.extend(sock.recv(65536))
         except TimeoutError:
             pass
-    return out
+        return all(w in out for w in wanted)
+    until(arrived, 60, f"{wanted} on the primary port", poll=0)
+    return bytes(out)
+
+
+def _consistent_sample(rec) -> tuple[list[float], float]:
+    """(actual_q, timestamp) of one package: two getters read the newest package twice, so keep
+    a pair only if no package arrived in between."""
+    while True:
+        t0, q, t1 = rec.getTimestamp(), rec.getActualQ(), rec.getTimestamp()
+        if t0 == t1:
+            return q, t0
 
 
 @pytest.fixture(scope="module")
@@ -60,14 +73,12 @@ def captured(tmp_path_factory):
         mode = dash.robotmode()
         prim = socket.create_connection((host, 30001), timeout=5)
         prim.sendall(PROGRAM)
-        primary_bytes = _recv_for(prim, 1.0)
-        q = rec.getActualQ()
-        ts = rec.getTimestamp()
-        time.sleep(0.3)
+        primary_bytes = _recv_until(prim, b"PROGRAM_XXX_STARTED", b"capture_probe")
+        q, ts = _consistent_sample(rec)
+        until(lambda: rec.getTimestamp() > ts + 0.3, 60, "0.3 s more of RTDE data")
         rec.disconnect()
         dash.disconnect()
         prim.close()
-        time.sleep(0.2)
         reply = _post(emu.control.url + "/capture/dump", {"dir": str(out / "live")})
         yield {"out": out, "files": reply["files"], "q": q, "ts": ts, "mode": mode,
                "primary": primary_bytes, "emu": emu}
