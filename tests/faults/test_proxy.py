@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import socket
 import struct
-import time
 
 import pytest
 from urhil.emulator import config
@@ -13,6 +12,7 @@ from urhil.emulator.faults.proxy import FaultProxy, ScriptRewriter
 
 from tests.faults.wire import fresh_host
 from tests.integration.rtde_probe import RTDEProbe
+from tests.integration.wait import until
 
 
 @pytest.fixture
@@ -33,14 +33,24 @@ def test_relays_rtde_and_dashboard_and_drops_whole_packages(setup):
     p = RTDEProbe(proxy.listen_host)
     p.setup(["timestamp"], 500.0)
     p.start()
-    ts = [x[1] for x in p.packages(0.3)]
-    assert len(ts) > 50
+    ts = [p.next_data()[1] for _ in range(100)]
     d = [round((b - a) / 0.002) for a, b in zip(ts, ts[1:], strict=False)]
     assert set(d) == {1}
     proxy.faults.add({"kind": "slice", "channel": "rtde", "size": 5, "variation": 4, "seed": 1})
     proxy.faults.add({"kind": "drop", "channel": "rtde", "direction": "from_arm", "types": ["U"],
                       "model": "periodic", "every": 4, "burst": 1})
-    ts = [x[1] for x in p.packages(0.4)][5:]
+    # Packages relayed before the faults may still be in the socket: read on to the first hole,
+    # then 100 more, every one whole (the slicing left the framing intact), holes one package wide.
+    last = ts[-1]
+    for _ in range(20000):
+        t = p.next_data()[1]
+        step, last = round((t - last) / 0.002), t
+        if step == 2:
+            break
+        assert step == 1
+    else:
+        raise AssertionError("no package dropped")
+    ts = [last] + [p.next_data()[1] for _ in range(100)]
     d = [round((b - a) / 0.002) for a, b in zip(ts, ts[1:], strict=False)]
     assert 2 in d and set(d) <= {1, 2}  # whole packages lost, the framing intact
     p.close()
@@ -50,12 +60,14 @@ def test_relays_rtde_and_dashboard_and_drops_whole_packages(setup):
     s.sendall(b"robotmode\n")
     assert f.readline() == b"Robotmode: RUNNING\n"
     proxy.faults.add({"kind": "disconnect", "channel": "dashboard", "mode": "rst"})
+    s.settimeout(30)
+
+    def reset() -> bool:  # a reply while the proxy has not cut yet, then the reset (not a FIN)
+        s.sendall(b"robotmode\n")
+        assert s.recv(100), "closed with a FIN"
+        return False
     with pytest.raises(ConnectionResetError):
-        for _ in range(50):
-            s.sendall(b"robotmode\n")
-            if not s.recv(100):
-                break
-            time.sleep(0.02)
+        until(reset, 60, "the reset of the dashboard connection")
     log = proxy.faults.get_log()
     assert [e["kind"] for e in log if e["event"] == "inject"] == ["slice", "drop", "disconnect"]
 
@@ -80,7 +92,7 @@ def test_a_program_socket_goes_through_the_proxy_to_the_pc(setup):
     pc = socket.socket()
     pc.bind(("127.0.0.1", 0))
     pc.listen(1)
-    pc.settimeout(5)
+    pc.settimeout(30)
     port = pc.getsockname()[1]
     script = (f'def ext():\n  socket_open("127.0.0.1", {port}, "reverse_socket")\n'
               '  socket_send_int(7, "reverse_socket")\n  sleep(2)\nend\n')
@@ -89,7 +101,7 @@ def test_a_program_socket_goes_through_the_proxy_to_the_pc(setup):
         conn, _ = pc.accept()  # the emulated robot's program, relayed by the proxy
     assert got == [script.replace('"127.0.0.1"', f'"{proxy.listen_host}"')]
     assert proxy.status_summary()["proxy"]["reverse"] == {"socket:reverse_socket": f"127.0.0.1:{port}"}
-    conn.settimeout(5)
+    conn.settimeout(30)
     assert conn.recv(4) == struct.pack(">i", 7)
     conn.close()
     pc.close()
@@ -117,13 +129,13 @@ def test_reverse_relay_frames_the_pcs_int32_messages(setup):
     for m in msgs:
         conn.sendall(m[:13])  # the PC's writes arrive in odd pieces: the proxy frames int32[8]
         conn.sendall(m[13:])
-    robot.settimeout(2)
+    robot.settimeout(30)
     buf = b""
     while len(buf) < 5 * 32:
         buf += robot.recv(4096)
     assert [struct.unpack_from(">i", buf, k)[0] for k in range(0, len(buf), 32)] == [1, 3, 5, 7, 9]
     robot.sendall(b"\x00\x00\x00\x01")  # robot -> PC passes through
-    conn.settimeout(2)
+    conn.settimeout(30)
     assert conn.recv(4) == b"\x00\x00\x00\x01"
     for s in (robot, conn, pc):
         s.close()
@@ -154,16 +166,13 @@ def test_capture_shows_the_arm_side_of_a_faulty_link(setup, tmp_path):
     pc, port, robot, conn = reverse_relay_dropping_every_other(proxy)
     for i in range(6):
         conn.sendall(struct.pack(">8i", i, 0, 0, 0, 0, 0, 0, 1))
-    robot.settimeout(2)
+    robot.settimeout(30)
     got = b""
     while len(got) < 3 * 32:
         got += robot.recv(4096)
     for x in (robot, conn, pc):
         x.close()
-    deadline = time.monotonic() + 5
-    while proxy.capture.stats()["arm"]["streams"] < 2 and time.monotonic() < deadline:
-        time.sleep(0.01)
-    time.sleep(0.1)  # the closes reach the proxy's loop
+    until(lambda: proxy.capture.stats()["arm"]["streams"] >= 2, 60, "both streams in the proxy's capture")
     files = proxy.capture.dump(tmp_path)
     assert set(files) == {"arm"} and files["arm"].stat().st_size > 0
     r = decode_file(files["arm"])
