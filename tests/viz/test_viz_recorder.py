@@ -6,7 +6,6 @@ import json
 import os
 import signal
 import subprocess
-import time
 from collections import defaultdict
 from pathlib import Path
 
@@ -20,6 +19,8 @@ from urhil.emulator.arm.enums import SafetyMode  # noqa: E402
 from urhil.emulator.cell import Cell  # noqa: E402
 from urhil.emulator.viz import CellRecorder  # noqa: E402
 from urhil.models.mjcf import SceneObject  # noqa: E402
+
+from tests.integration.wait import controller_time, until_controller_time  # noqa: E402
 
 TARGET = [0.4, -1.3, 1.4, -1.7, -1.4, 0.3]
 JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint",
@@ -241,9 +242,10 @@ def test_emulate_record_writes_the_file_on_ctrl_c(tmp_path):
                     "--hosts", f"{lease.host(2)},{lease.host(3)}")
         try:
             assert any(line.startswith(f"recording: {path}") for line in emu.lines)
-            time.sleep(1.5)
+            t0 = controller_time(emu, "left")
+            until_controller_time(emu, t0 + 1.0, "left")  # 50 frames at 50 Hz of controller time
             emu.proc.send_signal(signal.SIGINT)
-            assert emu.proc.wait(20) == 0
+            assert emu.proc.wait(60) == 0
         finally:
             emu.stop()
     finally:
