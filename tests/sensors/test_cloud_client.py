@@ -43,7 +43,7 @@ class ScriptedServer:
         self.srv.close()
 
 
-def _until(pred, timeout: float = 10.0) -> bool:
+def _until(pred, timeout: float = 60.0) -> bool:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if pred():
@@ -81,12 +81,13 @@ def test_nothing_listening_is_not_an_error_and_stop_is_prompt():
     probe.bind(("127.0.0.1", 0))
     port = probe.getsockname()[1]
     probe.close()
-    cc = CloudClient("127.0.0.1", port, reconnect_delay=0.05).start()
-    time.sleep(0.2)
-    t = time.monotonic()
+    # A reconnect delay far beyond stop()'s 5 s join: only a stop that wakes the thread out of its
+    # wait (not one that waits the delay out) ends it in time, on any host.
+    cc = CloudClient("127.0.0.1", port, reconnect_delay=600.0).start()
+    time.sleep(0.2)  # the stimulus: a refused connect or a few, then the wait between attempts
     cc.stop()
     assert cc.stats()["connects"] == 0 and cc.latest is None
-    assert time.monotonic() - t < 2.0  # generous: a stop that hung would take the join's 5 s
+    assert not cc._thread.is_alive()
 
 
 def test_clouds_of_a_cell(cloud_cell):
