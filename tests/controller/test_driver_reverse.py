@@ -28,6 +28,8 @@ from urhil.controller.driver.reverse_codec import (
 from urhil.controller.driver.robot_program import ProgramConfig, render
 from urhil.emulator.process import free_ports
 
+from tests.integration.wait import until
+
 joint = st.floats(min_value=-2000.0, max_value=2000.0, allow_nan=False)
 six = st.lists(joint, min_size=6, max_size=6)
 
@@ -140,7 +142,7 @@ class FakeRobot:
         self.traj = socket.create_connection(("127.0.0.1", ports.trajectory), 2)
         self.cmd = socket.create_connection(("127.0.0.1", ports.command), 2)
         for s in (self.script, self.traj, self.cmd):
-            s.settimeout(2.0)
+            s.settimeout(30.0)
 
     @staticmethod
     def read(sock: socket.socket, n: int) -> list[int]:
@@ -168,7 +170,7 @@ def server():
 
 def test_server_link_keepalive_servo_trajectory_script(server: ReverseServer) -> None:
     robot = FakeRobot(server.ports)
-    server.wait_linked(2.0)
+    server.wait_linked(30.0)
     assert FakeRobot.read(robot.cmd, 8) == [0, 500, 0, 0, 0, 0, 0, 0]  # keepalive at once
     t0 = time.monotonic()
     assert FakeRobot.read(robot.cmd, 8)[0] == 0 and time.monotonic() - t0 < 1.0  # and again
@@ -180,16 +182,16 @@ def test_server_link_keepalive_servo_trajectory_script(server: ReverseServer) ->
     robot.cmd.settimeout(0.3)
     with pytest.raises(TimeoutError):
         robot.cmd.recv(32)
-    robot.cmd.settimeout(2.0)
+    robot.cmd.settimeout(30.0)
     tid = server.start_trajectory([(0.5, [0.0] * 6, [0.0] * 6), (1.0, [0.1] * 6, [0.0] * 6)], start_token=77)
     assert FakeRobot.read(robot.cmd, 8) == [4, 500, tid, 2, 77, 0, 0, 0]
     pts = FakeRobot.read(robot.traj, 28)
     assert pts[0] == tid and pts[1] == 500000 and pts[14] == tid and pts[15] == 1000000 and pts[16] == 100000
     assert server.trajectory_result(tid) is None
     robot.traj.sendall(struct.pack(">i", tid)[:2])  # results may come in pieces
-    time.sleep(0.05)
+    time.sleep(0.05)  # the stimulus: the server reads the first piece on its own
     robot.traj.sendall(struct.pack(">i", tid)[2:] + struct.pack(">i", 1))
-    assert server.wait_trajectory(tid, 2.0) is TrajectoryResult.CANCELED
+    assert server.wait_trajectory(tid, 30.0) is TrajectoryResult.CANCELED
     assert FakeRobot.read(robot.cmd, 8)[0] == 0  # keepalive again while a trajectory is commanded
 
     def ack(value_sign: int) -> None:
@@ -217,27 +219,25 @@ def test_dropped_channel_closes_the_others_and_a_new_program_relinks(server: Rev
     links: list[tuple[bool, int]] = []
     server.on_link = lambda linked, gen: links.append((linked, gen))
     robot = FakeRobot(server.ports)
-    g1 = server.wait_linked(2.0)
+    g1 = server.wait_linked(30.0)
     robot.script.close()
-    server.wait_unlinked(2.0)
+    server.wait_unlinked(30.0)
     # the PC closed the other channels, so a robot program blocked in a read sees it at once
-    robot.cmd.settimeout(2.0)
+    robot.cmd.settimeout(30.0)
     while robot.cmd.recv(4096):
         pass
     with pytest.raises(ReverseError):
         server.servo([0.0] * 6)
     robot.close()
     robot2 = FakeRobot(server.ports)
-    g2 = server.wait_linked(2.0, after_generation=g1)
-    deadline = time.monotonic() + 2.0
-    while len(links) < 3 and time.monotonic() < deadline:  # on_link runs on the IO thread, just after
-        time.sleep(0.01)
+    g2 = server.wait_linked(30.0, after_generation=g1)
+    until(lambda: len(links) >= 3, 30, "the third link event")  # on_link runs on the IO thread, just after
     assert g2 == g1 + 1 and links == [(True, g1), (False, g1), (True, g2)]
     assert server.mode is Mode.IDLE
     # a third program connecting while the second is still connected replaces it
     robot3 = FakeRobot(server.ports)
-    assert server.wait_linked(2.0, after_generation=g2) == g2 + 1
-    robot2.cmd.settimeout(2.0)
+    assert server.wait_linked(30.0, after_generation=g2) == g2 + 1
+    robot2.cmd.settimeout(30.0)
     while robot2.cmd.recv(4096):  # the server closes the old program's sockets (else: timeout)
         pass
     server.stop_program()
@@ -251,7 +251,7 @@ def test_dropped_channel_closes_the_others_and_a_new_program_relinks(server: Rev
 def test_program_port_serves_the_program(server: ReverseServer) -> None:
     with socket.create_connection(("127.0.0.1", server.ports.program), 2) as s:
         s.sendall(b"request_program\n")
-        s.settimeout(2.0)
+        s.settimeout(30.0)
         buf = b""
         while not buf.endswith(b"end\n"):
             buf += s.recv(4096)

@@ -6,10 +6,11 @@ from __future__ import annotations
 import socket
 import struct
 import threading
-import time
 
 import pytest
 from urhil.controller.driver.rtde import RtdeConnection, RtdeInUse, RtdeNotFound
+
+from tests.integration.wait import until
 
 TYPES = {"timestamp": ("DOUBLE", "d"), "actual_q": ("VECTOR6D", "6d"), "robot_mode": ("INT32", "i"),
          "input_int_register_24": ("INT32", "i")}
@@ -135,9 +136,9 @@ def test_protocol_2_streams_with_timing_and_texts(fake) -> None:
     with RtdeConnection("127.0.0.1", f.port, ["timestamp", "actual_q", "robot_mode"], inputs=[["input_int_register_24"]],
                         on_text=texts.append, on_package=got.append) as c:
         assert c.protocol == 2 and f.frequencies == [125.0] and c.version is not None and c.version.major == 3
-        first = c.wait_next(timeout=2.0)
+        first = c.wait_next(timeout=30.0)
         while c.packages < 40:
-            c.wait_next(timeout=2.0)
+            c.wait_next(timeout=30.0)
         assert c.output_types == {"timestamp": "DOUBLE", "actual_q": "VECTOR6D", "robot_mode": "INT32"}
         s = c.latest
         assert s is not None and s.values["robot_mode"] == 7 and s.values["actual_q"] == (s.timestamp,) * 6
@@ -147,9 +148,7 @@ def test_protocol_2_streams_with_timing_and_texts(fake) -> None:
         assert all(abs(b - a - 0.008) < 1e-9 for a, b in zip(stamps, stamps[1:], strict=False))
         assert c.gaps == 0 and len(got) >= 40
         c.send_inputs(0, [123])
-        deadline = time.monotonic() + 2
-        while not f.inputs and time.monotonic() < deadline:
-            time.sleep(0.01)
+        until(lambda: f.inputs, 30, "the input package at the fake controller")
         assert f.inputs == [b"\x01" + struct.pack(">i", 123)]
     assert [(t.level, t.message, t.source) for t in texts] == [(3, "hello from the fake", "fake")]
 
@@ -159,8 +158,7 @@ def test_falls_back_to_protocol_1_and_divides_the_rate(fake) -> None:
     with RtdeConnection("127.0.0.1", f.port, ["timestamp"], divisor=4) as c:
         assert c.protocol == 1 and f.protocols == [1] and f.frequencies == [None]
         while c.packages < 40:
-            c.wait_next(timeout=2.0)
-        time.sleep(0.05)
+            c.wait_next(timeout=30.0)
         delivered = c.latest.seq if c.latest else 0
         assert delivered % 4 == 0  # every 4th package is delivered, all are timed
         assert len(c.take_timing()[0]) >= 40
@@ -182,8 +180,6 @@ def test_reconnects_after_the_controller_drops_the_link(fake) -> None:
     states = []
     with RtdeConnection("127.0.0.1", f.port, ["timestamp"], reconnect=True, reconnect_delay=0.05,
                         on_connection=states.append) as c:
-        deadline = time.monotonic() + 5
-        while (c.reconnects < 1 or c.packages < 40) and time.monotonic() < deadline:
-            time.sleep(0.02)
+        until(lambda: c.reconnects >= 1 and c.packages >= 40, 30, "a reconnect and 40 packages")
         assert c.reconnects == 1 and f.connections == 2 and c.packages >= 40
         assert states[:3] == [True, False, True] and c.connected

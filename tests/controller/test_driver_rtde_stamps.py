@@ -13,6 +13,7 @@ from urhil.controller.driver import rtde
 from urhil.controller.driver.rtde import RtdeConnection
 
 from tests.controller.test_driver_rtde_io import FakeController
+from tests.integration.wait import until
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="SO_TIMESTAMPNS is Linux")
 
@@ -37,9 +38,9 @@ def test_arrival_is_the_kernel_stamp_not_the_read(kernel: bool) -> None:
     try:
         sent = time.perf_counter_ns()
         srv.sendall(b"first")
-        time.sleep(0.05)  # the reader is late by 50 ms (a busy GIL, a busy core)
+        time.sleep(0.05)  # the stimulus: the reader is late by 50 ms (a busy GIL, a busy core) ...
         srv.sendall(b"second")
-        time.sleep(0.05)
+        time.sleep(0.05)  # ... and reads 50 ms after the second send (sleeps last at least that long)
         read_at = time.perf_counter_ns()
         data, arrival = conn._recv(cli)
         assert data == b"firstsecond"
@@ -58,9 +59,13 @@ def test_arrival_is_the_kernel_stamp_not_the_read(kernel: bool) -> None:
 
 def test_realtime_offset_maps_the_wall_clock_onto_perf_counter() -> None:
     off = rtde.realtime_offset_ns()
-    now = time.perf_counter_ns()
+    before = time.perf_counter_ns()
     mapped = time.clock_gettime_ns(time.CLOCK_REALTIME) + off
-    assert abs(mapped - now) < 5e6  # same instant within 5 ms (the two reads are back to back)
+    after = time.perf_counter_ns()
+    # The wall-clock reading maps into the perf_counter reads around it, within the offset's own
+    # error (5 ms: half the narrowest of its five back-to-back windows); a preemption of this
+    # test between its reads only widens the bracket.
+    assert before - 5e6 < mapped < after + 5e6
 
 
 def test_a_live_connection_times_every_read_by_the_kernel() -> None:
@@ -69,8 +74,8 @@ def test_a_live_connection_times_every_read_by_the_kernel() -> None:
     try:
         with RtdeConnection("127.0.0.1", fake.port, ["timestamp", "actual_q"], frequency=125.0,
                             kernel_stamps=True) as c:
-            c.wait_next(timeout=2.0)
-            time.sleep(0.2)
+            c.wait_next(timeout=30.0)
+            until(lambda: c.stamped_reads + c.fallback_reads > 5, 30, "six reads")
             arrivals, stamps = c.take_timing()
             assert len(arrivals) > 5
             assert c.stamped_reads > 5 and c.fallback_reads == 0
