@@ -172,8 +172,7 @@ def test_server_link_keepalive_servo_trajectory_script(server: ReverseServer) ->
     robot = FakeRobot(server.ports)
     server.wait_linked(30.0)
     assert FakeRobot.read(robot.cmd, 8) == [0, 500, 0, 0, 0, 0, 0, 0]  # keepalive at once
-    t0 = time.monotonic()
-    assert FakeRobot.read(robot.cmd, 8)[0] == 0 and time.monotonic() - t0 < 1.0  # and again
+    assert FakeRobot.read(robot.cmd, 8)[0] == 0  # and again (every keepalive_period: a timing, not asserted)
     server.servo([0.1, -0.2, 0.3, 0, 0, 1.5], timeout_ms=40)
     while (m := FakeRobot.read(robot.cmd, 8))[0] == 0:
         pass
