@@ -7,8 +7,6 @@ from __future__ import annotations
 import math
 import socket
 import struct
-import threading
-import time
 
 import numpy as np
 import pytest
@@ -201,46 +199,44 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-class StreamServer(threading.Thread):
-    """A reverse-interface-like test server: streams 7 int32 (6 joints x 1e6, keep-going flag)
-    every ``period`` s of wall time for ``duration`` s, then keeps the connection open, silent."""
+class StreamServer:
+    """A reverse-interface-like test server in the test's own thread: the test accepts the
+    program's connection and writes one message (7 int32: 6 joints x 1e6, a keep-going flag)
+    before each cycle it runs, so the program finds exactly one waiting per cycle, however the
+    host schedules threads."""
 
-    def __init__(self, q0: np.ndarray, period: float, duration: float) -> None:
-        super().__init__(daemon=True)
+    def __init__(self) -> None:
         self.listener = socket.socket()
         self.listener.bind(("127.0.0.1", 0))
         self.listener.listen(1)
-        self.listener.settimeout(10.0)
+        self.listener.setblocking(False)
         self.port = self.listener.getsockname()[1]
-        self.q0, self.period, self.duration = q0, period, duration
-        self.sent = 0
-        self.done_streaming = threading.Event()
-        self.peer_closed = threading.Event()
-        self.stop = threading.Event()
+        self.conn: socket.socket | None = None
 
-    def run(self) -> None:
-        conn, _ = self.listener.accept()
-        with conn:
-            t0 = time.monotonic()
-            while time.monotonic() - t0 < self.duration and not self.stop.is_set():
-                q = self.q0.copy()
-                q[0] += 0.1 * math.sin(2 * math.pi * 0.5 * (time.monotonic() - t0))
-                conn.sendall(struct.pack(">7i", *(round(x * 1e6) for x in q), 1))
-                self.sent += 1
-                time.sleep(self.period)
-            self.done_streaming.set()
-            conn.settimeout(0.05)
-            while not self.stop.is_set():
-                try:
-                    if conn.recv(100) == b"":
-                        self.peer_closed.set()
-                        return
-                except TimeoutError:
-                    continue
-                except OSError:
-                    self.peer_closed.set()
-                    return
+    def accept(self) -> bool:
+        try:
+            self.conn, _ = self.listener.accept()
+        except BlockingIOError:
+            return False
         self.listener.close()
+        return True
+
+    def send(self, q: np.ndarray) -> None:
+        assert self.conn is not None
+        self.conn.sendall(struct.pack(">7i", *(round(x * 1e6) for x in q), 1))
+
+    def peer_closed(self) -> bool:
+        assert self.conn is not None
+        self.conn.settimeout(30.0)
+        try:
+            return self.conn.recv(100) == b""
+        except OSError:
+            return True
+
+    def close(self) -> None:
+        for s in (self.conn, self.listener):
+            if s is not None:
+                s.close()
 
 
 EXTERNAL_CONTROL = """def ext_control():
@@ -274,34 +270,36 @@ def test_external_control_style_stream_and_timeout() -> None:
     arm = rig.arm
     dt = arm.step_time
     timeout = 0.1
-    server = StreamServer(_q(rig), period=dt, duration=1.5)
-    server.start()
+    server = StreamServer()
+    q0 = _q(rig)
+    streamed = int(1.5 / dt)
     try:
         arm.run_program("ext_control", EXTERNAL_CONTROL.format(port=server.port, timeout=timeout))
+        assert rig.until(server.accept, 500, "the program's connection") >= 0
         regs = arm.status.registers
         last_n, last_change, moved = 0, 0.0, 0.0
-        next_t = time.monotonic()
-        for _ in range(int(10.0 / dt)):  # paced at about real time, so the stream keeps up
+        for k in range(int(10.0 / dt)):  # 1.5 s of messages, one before each cycle, then silence
+            if k < streamed:
+                q = q0.copy()
+                q[0] += 0.1 * math.sin(2 * math.pi * 0.5 * k * dt)
+                server.send(q)
             rig.cell.run_cycles(1)
-            next_t += dt
-            time.sleep(max(0.0, next_t - time.monotonic()))
             if regs.output_int[1] != last_n:
                 last_n, last_change = regs.output_int[1], arm.status.time
-            moved = max(moved, abs(arm.status.q_actual[0] - server.q0[0]))
+            moved = max(moved, abs(arm.status.q_actual[0] - q0[0]))
             if not arm.slot.running:
                 break
         stopped_at = arm.status.time
         assert not arm.slot.running and regs.output_int[0] == 2, rig.errors()
-        assert last_n > 0.5 * server.sent and moved > 0.05  # it really followed the stream
+        assert last_n == streamed and moved > 0.05  # it really followed the stream, every message
         # Stopped within the read timeout (plus the stop itself) after the last message.
         assert timeout - dt <= stopped_at - last_change <= timeout + 0.5
         assert "Socket timed out waiting for command on reverse_socket" in rig.texts()
         rig.cell.run_cycles(int(0.2 / dt))
         assert np.max(np.abs(_qd(rig))) < 1e-2
-        assert server.peer_closed.wait(2.0)  # the program closed its socket
+        assert server.peer_closed()  # the program closed its socket
     finally:
-        server.stop.set()
-        server.join(3.0)
+        server.close()
 
 
 def test_socket_allow_list_and_refused_connections() -> None:
@@ -458,45 +456,30 @@ def test_movel_out_of_reach_is_a_runtime_error() -> None:
 
 
 @pytest.mark.parametrize("version", list(MODELS))
-def test_per_cycle_cost_two_arms(rtde_scripts: dict[str, str], version: str) -> None:
-    """µs per arm per cycle of the interpreter (engine.step) for ur_rtde's idle loop and a servoJ
-    stream on two arms in one thread; printed for the report, bounded only loosely."""
+def test_two_arms_run_ur_rtde_s_script_idle_and_servoing(rtde_scripts: dict[str, str], version: str) -> None:
+    """ur_rtde's control script on both arms of one cell, its idle loop and then a servoJ stream:
+    no error, both follow. (Its cost per arm per cycle is bench/interpreter_cost.py's figure.)"""
     rig = Rig(MODELS[version], arms=2)
-    ctl = [None, None]
-    samples: list[int] = []
-    for i, (arm, it) in enumerate(zip(rig.arms, rig.interps, strict=True)):
+    ctl = []
+    for arm, it in zip(rig.arms, rig.interps, strict=True):
         rig.log[arm.name] = []
         sub = Rig.__new__(Rig)
         sub.cell, sub.arms, sub.interps, sub.log = rig.cell, [arm], [it], rig.log
-        ctl[i] = RTDEControl(sub, rtde_scripts[version])  # type: ignore[call-overload]
-        step = it.step
-
-        def timed(step=step) -> bool:
-            t0 = time.perf_counter_ns()
-            r = step()
-            samples.append(time.perf_counter_ns() - t0)
-            return r
-
-        it.step = timed  # type: ignore[method-assign]
+        ctl.append(RTDEControl(sub, rtde_scripts[version]))
     dt = rig.arms[0].step_time
-    n = int(2.0 / dt)
+    n = int(0.5 / dt)
     rig.cell.run_cycles(n)
-    idle = sorted(samples)
-    samples.clear()
     q0 = [np.array(a.status.q_actual) for a in rig.arms]
+    swing = [0.0, 0.0]
     for k in range(n):
         for c, q in zip(ctl, q0, strict=True):
             target = q.copy()
             target[0] += 0.2 * math.sin(2 * math.pi * k * dt)
-            c.send(11, [*target, 0.5, 0.5, dt, 0.1, 300])  # type: ignore[union-attr]
+            c.send(11, [*target, 0.5, 0.5, dt, 0.1, 300])
         rig.cell.run_cycles(1)
-    servo = sorted(samples)
-    res = {name: (s[len(s) // 2] / 1e3, s[int(len(s) * 0.99)] / 1e3) for name, s in
-           (("idle", idle), ("servoJ", servo))}
-    print(f"\nur_rtde {version}, 2 arms, us per arm per cycle (median, p99): "
-          + ", ".join(f"{k} {m:.1f} / {p:.1f}" for k, (m, p) in res.items()))
+        swing = [max(w, abs(a.status.q_actual[0] - q[0])) for w, a, q in zip(swing, rig.arms, q0, strict=True)]
     assert all(not rig.errors(a) for a in rig.arms)
-    assert res["idle"][0] < 1000 and res["servoJ"][0] < 2000  # loose: catches pathologies only
+    assert min(swing) > 0.1  # both followed the sine's half wave (0.2 rad at its peak)
 
 
 def test_speedl_servoc_and_stopl_via_rtde(rtde: RTDEControl) -> None:
@@ -520,47 +503,61 @@ def test_speedl_servoc_and_stopl_via_rtde(rtde: RTDEControl) -> None:
     assert not rig.errors()
 
 
-class EchoServer(threading.Thread):
-    """Answers the socket built-ins: echoes lines, answers GET with a value, sends floats."""
+class EchoServer:
+    """Answers the socket built-ins: echoes lines, answers GET with a value, sends floats. It runs
+    in the test's own thread between two cycles (``pump``), so every request is answered before
+    the next cycle, however the host schedules threads."""
 
     def __init__(self) -> None:
-        super().__init__(daemon=True)
         self.listener = socket.socket()
         self.listener.bind(("127.0.0.1", 0))
         self.listener.listen(1)
-        self.listener.settimeout(10.0)
+        self.listener.setblocking(False)
         self.port = self.listener.getsockname()[1]
+        self.conn: socket.socket | None = None
+        self.closed = False
         self.received = bytearray()
+        self.buf = b""
 
-    def run(self) -> None:
-        conn, _ = self.listener.accept()
-        with conn, self.listener:
-            conn.settimeout(10.0)
-            buf = b""
-            while True:
-                data = conn.recv(4096)
-                if not data:
-                    return
-                self.received += data
-                buf += data
-                while b"\n" in buf:
-                    line, buf = buf.split(b"\n", 1)
-                    if line.startswith(b"GET "):
-                        conn.sendall(line[4:] + b" 42\n")
-                    elif line.startswith(b"SET "):
-                        pass
-                    elif line == b"floats":
-                        conn.sendall(b"(1.5, -2, 3e-1)")
-                    elif line == b"ints":
-                        conn.sendall(struct.pack(">3i", 7, -8, 2**31 - 1) + b"\x01\xff")
-                    else:
-                        conn.sendall(b"<" + line + b">\n")
+    def pump(self) -> None:
+        if self.conn is None:
+            try:
+                self.conn, _ = self.listener.accept()
+            except BlockingIOError:
+                return
+            self.listener.close()
+            self.conn.setblocking(False)
+        while not self.closed:
+            try:
+                data = self.conn.recv(4096)
+            except BlockingIOError:
+                return
+            if not data:
+                self.closed = True
+                self.conn.close()
+                return
+            self.received += data
+            self.buf += data
+            while b"\n" in self.buf:
+                line, self.buf = self.buf.split(b"\n", 1)
+                self.conn.sendall(self.answer(line))
+
+    @staticmethod
+    def answer(line: bytes) -> bytes:
+        if line.startswith(b"GET "):
+            return line[4:] + b" 42\n"
+        if line.startswith(b"SET "):
+            return b""
+        if line == b"floats":
+            return b"(1.5, -2, 3e-1)"
+        if line == b"ints":
+            return struct.pack(">3i", 7, -8, 2**31 - 1) + b"\x01\xff"
+        return b"<" + line + b">\n"
 
 
 def test_socket_builtins_against_a_server() -> None:
     rig = Rig("ur10")
     server = EchoServer()
-    server.start()
     rig.arm.run_program("io", f"""def io():
   textmsg(socket_open("127.0.0.1", {server.port}, "e"))
   socket_send_line("hello", "e")
@@ -582,10 +579,10 @@ end""")
     dt = rig.arm.step_time
     for _ in range(int(5.0 / dt)):
         rig.cell.run_cycles(1)
-        time.sleep(0.0005)
+        server.pump()
         if not rig.arm.slot.running:
             break
-    server.join(5.0)
+    server.pump()  # the close
     assert rig.texts() == ["True", "<hello>", "a b", "[3,1.5,-2,0.3]", "[3,7,-8,2147483647]", "[2,1,255]",
                            "42", "[0,0]"], rig.errors()
     assert server.received.endswith(b"SET mode 3\n" + struct.pack(">i", -2))
