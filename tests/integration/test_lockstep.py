@@ -8,7 +8,9 @@ from tests.integration.rtde_probe import RTDEProbe
 
 
 def test_the_cell_waits_for_every_lockstep_client(start_emulator):
-    emu = start_emulator("--model", "ur10e", "--clock", "lockstep", "--boot", "running")
+    # A silent client holds the clock for up to --lockstep-stall s of wall time before the cell
+    # gives up on it: far beyond any host stall of this test between two answers.
+    emu = start_emulator("--model", "ur10e", "--clock", "lockstep", "--boot", "running", "--lockstep-stall", "120")
     probes = {}
     for arm, host in emu.endpoints.items():
         p = RTDEProbe(host)
@@ -32,7 +34,7 @@ def test_the_cell_waits_for_every_lockstep_client(start_emulator):
     p, recipe = probes["left"]
     last = stamps["left"][-1]
     probes["right"][0].next_data()  # drain right's package for the same cycle
-    time.sleep(0.3)
+    time.sleep(0.3)  # the stimulus: both clients silent
     probes["right"][0].send_inputs(probes["right"][1], "i", 0)
     p.send_inputs(recipe, "i", 0)
     assert abs(p.next_data()[1] - (last + 0.002)) < 1e-9
