@@ -30,14 +30,17 @@ def test_the_cell_waits_for_every_lockstep_client(start_emulator):
     # One time axis: both arms step together (the left client joined a few cycles earlier).
     offsets = {round(a - b, 9) for a, b in zip(stamps["left"], stamps["right"], strict=True)}
     assert len(offsets) == 1
-    # Silence holds the clock: after a pause the next state is still the next cycle.
+    # Silence holds the clock. The left client joined first and reads one state behind the right
+    # one: the cell waits for its answer to the state it has not read yet.
     p, recipe = probes["left"]
-    last = stamps["left"][-1]
-    probes["right"][0].next_data()  # drain right's package for the same cycle
-    time.sleep(0.3)  # the stimulus: both clients silent
-    probes["right"][0].send_inputs(probes["right"][1], "i", 0)
+    pending = p.next_data()[1]
+    assert abs(pending - stamps["right"][-1]) < 1e-9
+    cycle = emu.control.status()["cycle"]
+    time.sleep(0.3)  # the stimulus: the left client silent
+    assert emu.control.status()["cycle"] == cycle  # no cycle without its answer
     p.send_inputs(recipe, "i", 0)
-    assert abs(p.next_data()[1] - (last + 0.002)) < 1e-9
+    for q, _ in probes.values():  # its answer is the next cycle, for both
+        assert abs(q.next_data()[1] - (pending + 0.002)) < 1e-9
     print(f"lockstep: 500 cycles, 2 clients, {500 / wall:.0f} cycles/s")
     for p, _ in probes.values():
         p.close()
