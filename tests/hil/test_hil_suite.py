@@ -40,11 +40,12 @@ def test_every_arm_answers_on_every_interface(ur_cell):
 
 
 def test_the_rtde_stream_has_no_gaps(ur_cell):
-    for arm in ur_cell.arms.values():
-        conn = RtdeConnection(arm.host, outputs=["timestamp", "actual_q", "robot_mode"])
+    conns = [RtdeConnection(arm.host, outputs=["timestamp", "actual_q", "robot_mode"]) for arm in ur_cell.arms.values()]
+    for conn in conns:
         conn.connect()
-        n = round(conn.frequency)  # one second of the controller's packages, however long it takes here
-        assert wait_for(lambda c=conn, n=n: c.packages >= n, 60)
+    # One second of each controller's packages, however long it takes here.
+    assert wait_for(lambda: all(c.packages >= round(c.frequency) for c in conns), 60)
+    for conn in conns:
         conn.close()
         assert conn.gaps == 0
 
