@@ -139,7 +139,7 @@ def test_servo_stream_trajectory_and_script_commands(start_emulator) -> None:
             errs.append(abs(s.values["actual_q"][0] - q[0]))
         # It follows, a few cycles behind. The PC is on the wall clock: a host stall delays some
         # targets by many cycles, so the bound is on nine samples in ten, not on every one
-        # (the wall-clock lag itself is bench/controller_loop.py's figure).
+        # (the errors of every sample are bench/driver_timing.py's figure).
         assert np.percentile(errs[len(errs) // 2:], 90) < 0.02, sorted(errs)[-10:]
         left.idle()
         # a whole trajectory, interpolated on the robot, from rest
@@ -197,7 +197,7 @@ def test_synchronised_start_of_both_arms(start_emulator) -> None:
         # One emulated clock, one start token: both arms start, within the cycles that passed
         # while the PC wrote the token to one arm and then the other. A loaded host can part the
         # two writes by many cycles; how close they start on a given machine is the figure of
-        # bench/sync_start.py (within 3 cycles on an idle one).
+        # bench/driver_timing.py (within 3 cycles on an idle one).
         assert len(starts) == 2  # (_motion_start fails for an arm that never moved)
     finally:
         for d in arms:
