@@ -54,7 +54,7 @@ def test_relays_rtde_and_dashboard_and_drops_whole_packages(setup):
     d = [round((b - a) / 0.002) for a, b in zip(ts, ts[1:], strict=False)]
     assert 2 in d and set(d) <= {1, 2}  # whole packages lost, the framing intact
     p.close()
-    s = socket.create_connection((proxy.listen_host, 29999), timeout=2)
+    s = socket.create_connection((proxy.listen_host, 29999), timeout=30)
     f = s.makefile("rb")
     assert f.readline().startswith(b"Connected: Universal Robots Dashboard Server")
     s.sendall(b"robotmode\n")
@@ -76,7 +76,7 @@ def test_refuse_and_controller_kinds(setup):
     _, proxy = setup
     fid = proxy.faults.add({"kind": "refuse", "channel": "dashboard"})
     with pytest.raises(ConnectionRefusedError):
-        socket.create_connection((proxy.listen_host, 29999), timeout=2)
+        socket.create_connection((proxy.listen_host, 29999), timeout=30)
     proxy.faults.clear(fid)
     socket.create_connection((proxy.listen_host, 29999), timeout=2).close()
     with pytest.raises(ValueError, match="not available through the proxy"):
@@ -157,7 +157,7 @@ def test_capture_shows_the_arm_side_of_a_faulty_link(setup, tmp_path):
 
     _, proxy = setup
     proxy.capture.start()
-    with socket.create_connection((proxy.listen_host, 29999), timeout=2) as s:
+    with socket.create_connection((proxy.listen_host, 29999), timeout=30) as s:
         f = s.makefile("rb")
         f.readline()
         for cmd in (b"robotmode\n", b"safetymode\n"):

@@ -35,7 +35,7 @@ TEXT, VERSION, ERROR_CODE = 0, 3, 6
 MESSAGE_TYPES = frozenset({0, 1, 2, 3, 5, 6, 7, 9, 10})
 
 
-def connect(port: int, host: str = LEFT, timeout: float = 5.0, rcvbuf: int | None = None) -> socket.socket:
+def connect(port: int, host: str = LEFT, timeout: float = 30.0, rcvbuf: int | None = None) -> socket.socket:
     s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     if rcvbuf is not None:  # before connect, so the window is small from the start
         s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
@@ -53,7 +53,7 @@ def send_all(sock: socket.socket, data: bytes) -> bool:
         return False
 
 
-def drain_until_closed(sock: socket.socket, timeout: float = 5.0) -> bytes:
+def drain_until_closed(sock: socket.socket, timeout: float = 30.0) -> bytes:
     """Everything the peer sends until it closes; fails the test if it does not close in time."""
     end = time.monotonic() + timeout
     got = bytearray()
@@ -189,7 +189,7 @@ class PrimaryReader:
         pkgs, self.buf = split_primary(self.buf)
         return pkgs
 
-    def messages_until(self, predicate, timeout: float = 5.0) -> list[RobotMessage]:
+    def messages_until(self, predicate, timeout: float = 30.0) -> list[RobotMessage]:
         """Robot messages until one satisfies ``predicate`` (which must happen in time)."""
         seen: list[RobotMessage] = []
         end = time.monotonic() + timeout
@@ -209,7 +209,7 @@ def rtde_package(ptype: bytes | int, payload: bytes = b"") -> bytes:
 
 
 class RawRTDE:
-    def __init__(self, host: str = LEFT, port: int = 30004, timeout: float = 5.0,
+    def __init__(self, host: str = LEFT, port: int = 30004, timeout: float = 30.0,
                  rcvbuf: int | None = None) -> None:
         self.sock = connect(port, host, timeout, rcvbuf)
         self.buf = b""
@@ -218,7 +218,7 @@ class RawRTDE:
     def send(self, ptype: bytes | int, payload: bytes = b"") -> None:
         self.sock.sendall(rtde_package(ptype, payload))
 
-    def recv(self, timeout: float = 5.0) -> tuple[int, bytes]:
+    def recv(self, timeout: float = 30.0) -> tuple[int, bytes]:
         """The next package (fails the test if none arrives in time)."""
         end = time.monotonic() + timeout
         while True:

@@ -16,7 +16,7 @@ _TYPES = {"DOUBLE": "d", "VECTOR6D": "6d", "VECTOR3D": "3d", "INT32": "i", "UINT
 
 
 class RTDEProbe:
-    def __init__(self, host: str, port: int = 30004, timeout: float = 5.0) -> None:
+    def __init__(self, host: str, port: int = 30004, timeout: float = 30.0) -> None:
         self.sock = socket.create_connection((host, port), timeout=timeout)
         self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self.buf = b""

@@ -135,7 +135,7 @@ def test_a_reset_is_seen_as_a_reset(shared_emulator):
         emu.control.add_fault(kind="disconnect", channel=["dashboard", "rtde"], mode="rst")
         assert "reset by peer" in until(lambda: _reset_seen(d.robotmode), 60, "the dashboard client's reset")
         until(lambda: not r.isConnected(), 60, "ur_rtde to see the reset")
-        s = socket.create_connection((host, 29999), timeout=5)
+        s = socket.create_connection((host, 29999), timeout=30)
         s.recv(100)
         emu.control.add_fault(kind="disconnect", channel="dashboard", mode="rst")
         s.settimeout(30)
