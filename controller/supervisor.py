@@ -40,10 +40,11 @@ from urhil.controller.hal.base import (
 )
 from urhil.controller.lockstep import Pacer
 from urhil.controller.state import StateSync
+from urhil.models.safety import EMERGENCY_STOP_MODES, MOTION_SAFETY_MODES
+from urhil.models.ur_enums import RobotMode, SafetyMode
 
 log = logging.getLogger(__name__)
 
-PROTECTIVE_LOCKOUT = 5.0  # s a protective stop cannot be unlocked (UR)
 STALE_AFTER = 0.04  # s: a state older than this (in its controller time) is stale
 SETTLE_STATES = 2  # recovery reads each arm's state only after this many have arrived since it began
 Confirm = Callable[[str, str], bool]
@@ -89,11 +90,11 @@ def classify(backend: ArmBackend, sync: StateSync, i: int, stale_after: float, n
     def fault(kind: str, detail: str) -> Fault:
         return Fault(name, kind, detail, at, st.seq, st.t_ctrl)
 
-    if st.safety_status_bits & PROTECTIVE_STOP_BIT or st.safety_mode == 3:
+    if st.safety_status_bits & PROTECTIVE_STOP_BIT or st.safety_mode == SafetyMode.PROTECTIVE_STOP:
         return fault("protective_stop", "protective stop")
-    if st.safety_status_bits & EMERGENCY_STOP_BITS or st.safety_mode in (6, 7):
+    if st.safety_status_bits & EMERGENCY_STOP_BITS or st.safety_mode in EMERGENCY_STOP_MODES:
         return fault("emergency_stop", f"safety mode {st.safety_mode}")
-    if st.safety_mode not in (1, 2):
+    if st.safety_mode not in MOTION_SAFETY_MODES:
         return fault("safety", f"safety mode {st.safety_mode}")
     if st.robot_mode != ROBOT_RUNNING:
         return fault("robot_mode", f"robot mode {st.robot_mode}")
@@ -192,15 +193,15 @@ class Supervisor:
         for i, b in enumerate(self.backends):
             st = sync.latest(i)
             assert st is not None
-            if st.safety_status_bits & PROTECTIVE_STOP_BIT or st.safety_mode == 3:
+            if st.safety_status_bits & PROTECTIVE_STOP_BIT or st.safety_mode == SafetyMode.PROTECTIVE_STOP:
                 self._confirm(b.name, "unlock protective stop")
                 self._unlock(b, i, timeout)
             st = sync.latest(i)
             assert st is not None
-            if st.safety_mode in (6, 7):
+            if st.safety_mode in EMERGENCY_STOP_MODES:
                 self._confirm(b.name, "emergency stop released? power up")
-                self._wait(lambda i=i: (s := sync.latest(i)) is not None and s.safety_mode not in (6, 7),
-                           timeout, f"{b.name} emergency stop released")
+                self._wait(lambda i=i: (s := sync.latest(i)) is not None
+                           and s.safety_mode not in EMERGENCY_STOP_MODES, timeout, f"{b.name} emergency stop released")
             st = sync.latest(i)
             assert st is not None
             if st.robot_mode != ROBOT_RUNNING:
@@ -231,9 +232,9 @@ class Supervisor:
             b.power_up(timeout)
             return
         mode = lambda: (s := self.sync.latest(i)) is not None and s.robot_mode  # noqa: E731
-        if mode() not in (5, ROBOT_RUNNING):  # IDLE: powered, brakes on
+        if mode() not in (RobotMode.IDLE, ROBOT_RUNNING):  # powered, brakes on
             b.robot_mode_request("power on")  # type: ignore[attr-defined]
-            self._wait(lambda: mode() in (5, ROBOT_RUNNING), timeout, f"{b.name} powered")
+            self._wait(lambda: mode() in (RobotMode.IDLE, ROBOT_RUNNING), timeout, f"{b.name} powered")
         if mode() != ROBOT_RUNNING:
             b.robot_mode_request("brake release")  # type: ignore[attr-defined]
             self._wait(lambda: mode() == ROBOT_RUNNING, timeout, f"{b.name} running")
@@ -262,7 +263,8 @@ class Supervisor:
         end = time.monotonic() + timeout
         while True:
             st = self.sync.latest(i)
-            if st is not None and not st.safety_status_bits & PROTECTIVE_STOP_BIT and st.safety_mode != 3:
+            if (st is not None and not st.safety_status_bits & PROTECTIVE_STOP_BIT
+                    and st.safety_mode != SafetyMode.PROTECTIVE_STOP):
                 return
             if time.monotonic() > end:
                 raise RecoveryError(f"{b.name}: protective stop not unlocked within {timeout} s")
@@ -277,7 +279,7 @@ class Supervisor:
         assert pacer is not None
         limit = pacer.steps + round(timeout / pacer.period)
         stopped = lambda: (s := self.sync.latest(i)) is not None and bool(  # noqa: E731
-            s.safety_status_bits & PROTECTIVE_STOP_BIT or s.safety_mode == 3)
+            s.safety_status_bits & PROTECTIVE_STOP_BIT or s.safety_mode == SafetyMode.PROTECTIVE_STOP)
         while stopped():
             if pacer.steps > limit:
                 raise RecoveryError(f"{b.name}: protective stop not unlocked within {timeout} s")

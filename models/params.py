@@ -3,13 +3,16 @@
 Physics (MJCF), Pinocchio (URDF), the numpy kinematics and the protocol fields
 (KINEMATICS_INFO DH tables, joint limits in configuration data) all read these.
 
-Facts transcribed from (see /work/shared/research/ur10-models.md, sections 1-3):
+Facts transcribed from:
 - UniversalRobots/Universal_Robots_ROS2_Description, config/ur10{,e}/*.yaml and
   urdf/ur_macro.xacro (tag 2.4.5), BSD-3-Clause, Copyright (c) Universal Robots A/S /
   ROS-Industrial: default_kinematics.yaml (joint origins, hash), joint_limits.yaml,
   physical_parameters.yaml (masses, CoMs, inertias).
 - Universal Robots article "DH Parameters for calculations of kinematics and dynamics"
   (nominal DH tables, masses and CoMs).
+- UR's "Client Interface" guide ("Remote Control Via TCP/IP"), configuration data sub-package:
+  the joint acceleration limit and the motion defaults the controller reports (values as a URSim
+  5.8 capture shows them).
 """
 
 from __future__ import annotations
@@ -34,6 +37,14 @@ JOINT_NAMES: tuple[str, ...] = (
 )
 # The usual UR "home" pose: upper arm up, forearm forward, tool pointing down.
 HOME_Q: tuple[float, ...] = (0.0, -HALF_PI, HALF_PI, -HALF_PI, -HALF_PI, 0.0)
+
+# The controller's motion defaults (configuration data; also PolyScope's defaults of a move):
+# joint moves at 60 deg/s and 80 deg/s^2, tool moves at 250 mm/s and 1.2 m/s^2, blend radius 0.25 m.
+JOINT_SPEED_DEFAULT = math.radians(60.0)  # rad/s
+JOINT_ACCELERATION_DEFAULT = math.radians(80.0)  # rad/s^2
+TOOL_SPEED_DEFAULT = 0.25  # m/s
+TOOL_ACCELERATION_DEFAULT = 1.2  # m/s^2
+EQ_RADIUS_DEFAULT = 0.25  # m
 
 # Child link of each joint above, in the ur_macro.xacro naming.
 LINK_NAMES: tuple[str, ...] = (
@@ -97,6 +108,7 @@ class RobotParams:
     ros_q_min: Vec6
     ros_q_max: Vec6
     qd_max: Vec6  # rad/s
+    qdd_max: Vec6  # rad/s^2, the hard limit the configuration data reports (UR publishes no other)
     effort: Vec6  # N m
     links: tuple[Inertial, ...]  # shoulder .. wrist_3
     # Base (base_link_inertia) modelled as a solid cylinder about its z axis.
@@ -130,6 +142,7 @@ _ALPHA: Vec6 = (HALF_PI, 0.0, 0.0, HALF_PI, -HALF_PI, 0.0)
 _TWO_PI6: Vec6 = _v6([2 * PI] * 6)
 _ROS_Q_MAX: Vec6 = (2 * PI, 2 * PI, PI, 2 * PI, 2 * PI, 2 * PI)
 _QD_MAX: Vec6 = _v6(math.radians(v) for v in (120, 120, 180, 180, 180, 180))  # 120 / 180 deg/s
+_QDD_MAX: Vec6 = _v6([40.0] * 6)  # rad/s^2 on every joint (URSim 5.8's configuration data)
 
 # Rotations of the inertia frames and the tensors: the same for both models in the source
 # (the UR10e tensors are byte-identical to the UR10 ones there, probably copied).
@@ -187,6 +200,7 @@ UR10 = RobotParams(
     ros_q_min=_v6(-v for v in _ROS_Q_MAX),
     ros_q_max=_ROS_Q_MAX,
     qd_max=_QD_MAX,
+    qdd_max=_QDD_MAX,
     effort=(330.0, 330.0, 150.0, 56.0, 56.0, 56.0),
     links=_links(
         (7.1, 12.7, 4.27, 2.0, 2.0, 0.365),
@@ -216,6 +230,7 @@ UR10E = RobotParams(
     ros_q_min=_v6(-v for v in _ROS_Q_MAX),
     ros_q_max=_ROS_Q_MAX,
     qd_max=_QD_MAX,
+    qdd_max=_QDD_MAX,
     # Wrist 54 N m since the source's 2024-09 dynamics update (older sources: 56).
     effort=(330.0, 330.0, 150.0, 54.0, 54.0, 54.0),
     links=_links(

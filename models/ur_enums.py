@@ -23,7 +23,12 @@ class RobotMode(IntEnum):
 
 
 class SafetyMode(IntEnum):
-    """Safety mode (1-11) and safety status (adds 12+), one family."""
+    """Safety mode (1-11) and safety status (adds 12+), one family.
+
+    The mode stops at 11: a status above shows, as a mode, as the plain stop it is
+    (``models.safety.MODE_OF_STATUS``). 17-22 are the newest e-Series' PROFIsafe and safety-API
+    stops, which the dashboard's ``safetystatus`` prints.
+    """
 
     NORMAL = 1
     REDUCED = 2
@@ -41,6 +46,11 @@ class SafetyMode(IntEnum):
     TP_THREE_POSITION_ENABLING_STOP = 14
     IMMI_EMERGENCY_STOP = 15
     IMMI_SAFEGUARD_STOP = 16
+    PROFISAFE_WAITING_FOR_PARAMETERS = 17
+    PROFISAFE_AUTOMATIC_MODE_SAFEGUARD_STOP = 18
+    PROFISAFE_SAFEGUARD_STOP = 19
+    PROFISAFE_EMERGENCY_STOP = 20
+    SAFETY_API_SAFEGUARD_STOP = 22
 
 
 class RuntimeState(IntEnum):
@@ -102,8 +112,9 @@ class MessageSource(IntEnum):
     SAFETY_PROCESSOR_UB = 30
 
 
-# RTDE safety_status_bits, bit numbers.
 class SafetyBit(IntEnum):
+    """Bit numbers of RTDE ``safety_status_bits`` (``models.safety`` says which are set when)."""
+
     NORMAL = 0
     REDUCED = 1
     PROTECTIVE_STOPPED = 2
@@ -117,9 +128,30 @@ class SafetyBit(IntEnum):
     STOPPED_DUE_TO_SAFETY = 10
 
 
-# RTDE robot_status_bits, bit numbers.
 class RobotStatusBit(IntEnum):
+    """Bit numbers of RTDE ``robot_status_bits``."""
+
     POWER_ON = 0
     PROGRAM_RUNNING = 1
     TEACH_BUTTON_PRESSED = 2
     POWER_BUTTON_PRESSED = 3
+
+
+def mask(*bits: int) -> int:
+    """The word with these bit numbers set: ``mask(SafetyBit.NORMAL) == 1``."""
+    word = 0
+    for b in bits:
+        word |= 1 << int(b)
+    return word
+
+
+_POWER_ON = mask(RobotStatusBit.POWER_ON)
+_PROGRAM_RUNNING = mask(RobotStatusBit.PROGRAM_RUNNING)
+_TEACH_BUTTON = mask(RobotStatusBit.TEACH_BUTTON_PRESSED)
+_POWER_BUTTON = mask(RobotStatusBit.POWER_BUTTON_PRESSED)
+
+
+def robot_status_bits(power_on: bool, program_running: bool, teach_button: bool, power_button: bool) -> int:
+    """RTDE ``robot_status_bits`` from the four states it reports."""
+    return ((_POWER_ON if power_on else 0) | (_PROGRAM_RUNNING if program_running else 0)
+            | (_TEACH_BUTTON if teach_button else 0) | (_POWER_BUTTON if power_button else 0))

@@ -32,10 +32,12 @@ from urhil.controller.driver.reverse import Point, ReversePorts, ReverseServer
 from urhil.controller.driver.reverse_codec import TrajectoryResult
 from urhil.controller.driver.robot_program import ProgramConfig, render
 from urhil.controller.driver.rtde import RTDE_PORT, RtdeConnection, Sample
+from urhil.models.safety import PROTECTIVE_STOP_MASK
+from urhil.models.series import is_e_series
 
 log = logging.getLogger(__name__)
 
-PROTECTIVE_STOP_BIT = 1 << 2
+PROTECTIVE_STOP_BIT = PROTECTIVE_STOP_MASK
 DEFAULT_OUTPUTS = ("timestamp", "actual_q", "actual_qd", "target_q", "target_qd", "actual_TCP_pose",
                    "robot_mode", "safety_mode", "runtime_state", "robot_status_bits", "safety_status_bits",
                    "speed_scaling")
@@ -119,7 +121,7 @@ class ArmDriver:
     @property
     def e_series(self) -> bool:
         v = self.rtde.version
-        return v is None or v.major >= 5
+        return v is None or is_e_series(v.major)
 
     def power_up(self, timeout: float = 30.0) -> RobotMode:
         return self.dashboard.power_up(timeout)

@@ -28,8 +28,9 @@ from urhil.controller.driver.dashboard_codec import (
     parse_safety_status,
 )
 from urhil.controller.driver.enums import ProgramState, RobotMode, SafetyMode
+from urhil.models.ports import PORTS
 
-DASHBOARD_PORT = 29999
+DASHBOARD_PORT = PORTS["dashboard"]
 
 
 class DashboardError(Exception):

@@ -21,9 +21,10 @@ from dataclasses import dataclass, field
 from enum import Enum
 
 from urhil.controller.driver.enums import ProgramState, RobotMode, SafetyMode
+from urhil.models import dashboard as ur
 
 MAX_LINE = 4096
-GREETING_PREFIX = "Connected"
+GREETING_PREFIX = ur.GREETING.split(":", 1)[0]  # "Connected": what scripts check of the greeting
 
 
 class State(Enum):
@@ -39,23 +40,16 @@ TRANSITIONS: dict[tuple[State, str], State] = {
     (State.READY, "disconnected"): State.CLOSED,
 }
 
+
+def _reply_pattern(text: str) -> re.Pattern[str]:
+    """The reply in full; one ending in ": " is followed by the command's argument."""
+    return re.compile(re.escape(text) + (".*" if text.endswith(": ") else ""))
+
+
 # Command (or its first word(s)) -> regex a successful reply matches in full.
-EXPECTED: dict[str, re.Pattern[str]] = {k: re.compile(v) for k, v in {
-    "power on": r"Powering on",
-    "power off": r"Powering off",
-    "brake release": r"Brake releasing",
-    "unlock protective stop": r"Protective stop releasing",
-    "close safety popup": r"closing safety popup",
-    "restart safety": r"Restarting safety",
-    "play": r"Starting program",
-    "stop": r"Stopped",
-    "pause": r"Pausing program",
-    "load": r"Loading program: .*",
-    "quit": r"Disconnected",
-    "close popup": r"closing popup",
-    "popup": r"showing popup",
-    "addToLog": r"Added log message",
-}.items()}
+EXPECTED: dict[str, re.Pattern[str]] = {k: _reply_pattern(ur.REPLY_OK[k]) for k in (
+    "power on", "power off", "brake release", "unlock protective stop", "close safety popup", "restart safety",
+    "play", "stop", "pause", "load", "quit", "close popup", "popup", "addToLog")}
 
 
 def expected_for(command: str) -> re.Pattern[str] | None:
@@ -128,7 +122,7 @@ class DashboardSession:
         if not self.pending:
             return ProtocolError(f"unsolicited line {line!r}", fatal=False)
         cmd = self.pending.popleft()
-        event = "disconnected" if cmd == "quit" and line == "Disconnected" else "reply"
+        event = "disconnected" if cmd == "quit" and line == ur.REPLY_OK["quit"] else "reply"
         self.state = TRANSITIONS[(self.state, event)]
         return Reply(cmd, line)
 
@@ -137,6 +131,7 @@ class DashboardSession:
 
 
 def _enum_after(prefix: str, text: str, enum: type[Enum]) -> Enum | None:
+    prefix = prefix.rstrip()  # a missing blank after the colon is forgiven
     if not text.startswith(prefix):
         return None
     name = text[len(prefix):].strip()
@@ -146,15 +141,15 @@ def _enum_after(prefix: str, text: str, enum: type[Enum]) -> Enum | None:
 
 
 def parse_robot_mode(text: str) -> RobotMode | None:
-    return _enum_after("Robotmode:", text, RobotMode)  # type: ignore[return-value]
+    return _enum_after(ur.ROBOT_MODE, text, RobotMode)  # type: ignore[return-value]
 
 
 def parse_safety_mode(text: str) -> SafetyMode | None:
-    return _enum_after("Safetymode:", text, SafetyMode)  # type: ignore[return-value]
+    return _enum_after(ur.SAFETY_MODE, text, SafetyMode)  # type: ignore[return-value]
 
 
 def parse_safety_status(text: str) -> SafetyMode | None:
-    return _enum_after("Safetystatus:", text, SafetyMode)  # type: ignore[return-value]
+    return _enum_after(ur.SAFETY_STATUS, text, SafetyMode)  # type: ignore[return-value]
 
 
 def parse_program_state(text: str) -> tuple[ProgramState, str] | None:
@@ -163,7 +158,7 @@ def parse_program_state(text: str) -> tuple[ProgramState, str] | None:
     return None if state is None else (state, name)
 
 
-_VERSION = re.compile(r"URSoftware (\d+(?:\.\d+){1,3})")
+_VERSION = re.compile(re.escape(ur.POLYSCOPE_VERSION) + r"(\d+(?:\.\d+){1,3})")
 
 
 def parse_polyscope_version(text: str) -> tuple[int, ...] | None:

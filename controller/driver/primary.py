@@ -30,11 +30,14 @@ from urhil.controller.driver.primary_codec import (
     encode_script,
     program_name,
 )
+from urhil.models.ports import PORTS
+from urhil.models.primary import PROGRAM_STARTED, PROGRAM_STOPPED
+from urhil.models.ur_enums import ReportLevel
 
 log = logging.getLogger(__name__)
 
-PRIMARY_PORT = 30001
-VIOLATION = 3  # error-code report level
+PRIMARY_PORT = PORTS["primary"]
+VIOLATION = ReportLevel.VIOLATION  # error-code report level
 
 
 class PrimaryError(Exception):
@@ -199,7 +202,7 @@ class PrimaryClient:
         self.send_script(text)
 
         def relevant(m: Message) -> bool:
-            return ((isinstance(m, KeyMessage) and m.title == "PROGRAM_XXX_STARTED" and m.text == name)
+            return ((isinstance(m, KeyMessage) and m.title == PROGRAM_STARTED and m.text == name)
                     or isinstance(m, RuntimeException)
                     or (isinstance(m, ErrorCode) and m.level >= VIOLATION))
 
@@ -212,7 +215,7 @@ class PrimaryClient:
         raise ProgramError(name, m, f"{type(m).__name__}: {getattr(m, 'text', '')}")
 
     def wait_program_stopped(self, name: str, since: int, timeout: float) -> KeyMessage:
-        m = self.wait_message(lambda m: isinstance(m, KeyMessage) and m.title == "PROGRAM_XXX_STOPPED"
+        m = self.wait_message(lambda m: isinstance(m, KeyMessage) and m.title == PROGRAM_STOPPED
                               and m.text == name, since, timeout)
         assert isinstance(m, KeyMessage)
         return m

@@ -25,15 +25,15 @@ import struct
 from dataclasses import dataclass, field
 from enum import Enum
 
+from urhil.models.primary import HEADER as _HDR
+from urhil.models.primary import KEYWORDS, MessageType, PackageType, StateType
+from urhil.models.primary import MESSAGE_HEADER as _MSG
+from urhil.models.primary import SUB_HEADER as _SUB
+
 MAX_PACKAGE = 1 << 20
-ROBOT_STATE, ROBOT_MESSAGE = 16, 20
-KEYWORDS = frozenset({"power on", "power off", "set robotmode run", "set unlock protective stop",
-                      "stop program"})
+ROBOT_STATE, ROBOT_MESSAGE = PackageType.ROBOT_STATE, PackageType.ROBOT_MESSAGE
 
 _I32 = struct.Struct(">i")
-_HDR = struct.Struct(">iB")
-_SUB = struct.Struct(">IB")
-_MSG = struct.Struct(">QbB")
 _MODE = struct.Struct(">Q???????bBdd")
 _JOINT = struct.Struct(">dddffffB")
 _POSE = struct.Struct(">6d")
@@ -147,15 +147,15 @@ def decode_robot_state(body: bytes) -> RobotState:
             break
         p = bytes(body[pos + 5:pos + size])
         pos += size
-        if sub == 0 and (m := _robot_mode(p)) is not None:
+        if sub == StateType.ROBOT_MODE and (m := _robot_mode(p)) is not None:
             st.robot_mode = m
-        elif sub == 1 and (j := _joints(p)) is not None:
+        elif sub == StateType.JOINT and (j := _joints(p)) is not None:
             st.joints = j
-        elif sub == 4 and (c := _cartesian(p)) is not None:
+        elif sub == StateType.CARTESIAN and (c := _cartesian(p)) is not None:
             st.cartesian = c
-        elif sub == 3 and (mb := _masterboard(p)) is not None:
+        elif sub == StateType.MASTERBOARD and (mb := _masterboard(p)) is not None:
             st.masterboard = mb
-        elif sub == 6 and len(p) >= 436:
+        elif sub == StateType.CONFIGURATION and len(p) >= 436:
             st.robot_type = _I32.unpack_from(p, 432)[0]
         else:
             st.raw[sub] = p
@@ -259,26 +259,26 @@ def decode_robot_message(body: bytes) -> Message:
     ts, src, sub = _MSG.unpack_from(body)
     p = body[_MSG.size:]
     try:
-        if sub == 3:
+        if sub == MessageType.VERSION:
             n = p[0]
             if n > 127:  # int8 name length
                 raise IndexError
             major, minor, bugfix, build = _VERSION_TAIL.unpack_from(p, 1 + n)
             return VersionMessage(ts, src, _s(p[1:1 + n]), major, minor, bugfix, build, _s(p[1 + n + 10:]))
-        if sub == 0:
+        if sub == MessageType.TEXT:
             return TextMessage(ts, src, _s(p))
-        if sub == 7:
+        if sub == MessageType.KEY:
             code, arg, n = _KEY.unpack_from(p)
             if len(p) < _KEY.size + n:
                 raise IndexError
             return KeyMessage(ts, src, code, arg, _s(p[9:9 + n]), _s(p[9 + n:]))
-        if sub == 6:
+        if sub == MessageType.ERROR_CODE:
             code, arg, level, dtype, data = _ERR.unpack_from(p)
             return ErrorCode(ts, src, code, arg, level, dtype, data, _s(p[_ERR.size:]))
-        if sub == 10:
+        if sub == MessageType.RUNTIME_EXCEPTION:
             line, col = _RTE.unpack_from(p)
             return RuntimeException(ts, src, line, col, _s(p[_RTE.size:]))
-        if sub == 5:
+        if sub == MessageType.SAFETY_MODE:
             code, arg, mode, dtype = _SAFETY.unpack_from(p)
             return SafetyModeMessage(ts, src, code, arg, mode, dtype)
     except (struct.error, IndexError):

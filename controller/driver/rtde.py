@@ -42,8 +42,6 @@ from typing import TypeVar
 
 from urhil.controller.driver._tcp import close_quietly, open_tcp
 from urhil.controller.driver.rtde_codec import (
-    IN_USE,
-    NOT_FOUND,
     ControllerVersion,
     DataPackage,
     Event,
@@ -57,11 +55,14 @@ from urhil.controller.driver.rtde_codec import (
     State,
     TextMessage,
 )
+from urhil.models.ports import PORTS
+from urhil.models.rtde import IN_USE, NOT_FOUND
+from urhil.models.series import control_frequency
 
 log = logging.getLogger(__name__)
 _E = TypeVar("_E")
 
-RTDE_PORT = 30004
+RTDE_PORT = PORTS["rtde"]
 SO_TIMESTAMPNS = 35  # Linux (asm-generic/socket.h); the socket module does not name it
 STAMP_REFRESH = 1.0  # s between re-measurements of the wall-clock -> perf_counter offset
 # the default (bench/pair_skew.py switches it; URHIL_RTDE_KERNEL_STAMPS=0 turns it off)
@@ -114,7 +115,7 @@ class Sample:
 
 
 def max_frequency(version: ControllerVersion) -> float:
-    return 125.0 if version.major < 5 else 500.0
+    return control_frequency(version.major)
 
 
 class RtdeConnection:

@@ -28,31 +28,17 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import Enum
 
-HEADER = struct.Struct(">HB")
+from urhil.models.rtde import HEADER, TYPES, MessageLevel, PackageType
+from urhil.models.rtde import MAX_PACKAGE_SIZE as MAX_PACKAGE
+
 _U8 = struct.Struct(">B")
 _U16 = struct.Struct(">H")
 _F64 = struct.Struct(">d")
 _VERSION = struct.Struct(">IIII")
-MAX_PACKAGE = 0xFFFF
-
-# Type string -> (struct characters, element count); count 1 = a scalar.
-TYPES: dict[str, tuple[str, int]] = {
-    "BOOL": ("?", 1),
-    "UINT8": ("B", 1),
-    "UINT32": ("I", 1),
-    "UINT64": ("Q", 1),
-    "INT32": ("i", 1),
-    "DOUBLE": ("d", 1),
-    "VECTOR3D": ("ddd", 3),
-    "VECTOR6D": ("dddddd", 6),
-    "VECTOR6INT32": ("iiiiii", 6),
-    "VECTOR6UINT32": ("IIIIII", 6),
-}
-NOT_FOUND = "NOT_FOUND"
-IN_USE = "IN_USE"
+_DATA = PackageType.DATA_PACKAGE
 
 # Text message levels.
-EXCEPTION, ERROR, WARNING, INFO = 0, 1, 2, 3
+EXCEPTION, ERROR, WARNING, INFO = MessageLevel
 
 
 class RtdeUsageError(Exception):
@@ -92,13 +78,13 @@ class Recipe:
         self.names = tuple(names)
         self.types = tuple(types)
         self.with_id = with_id
-        fmt = ">" + ("B" if with_id else "") + "".join(TYPES[t][0] for t in types)
+        fmt = ">" + ("B" if with_id else "") + "".join(TYPES[t].format for t in types)
         self._struct = struct.Struct(fmt)
         self.size = self._struct.size
         slices: list[tuple[str, int, int]] = []
         pos = 1 if with_id else 0
         for n, t in zip(self.names, self.types, strict=True):
-            count = TYPES[t][1]
+            count = TYPES[t].count
             slices.append((n, pos, pos + count if count > 1 else -1))
             pos += count
         self._slices = slices
@@ -117,12 +103,12 @@ class Recipe:
                 raise ValueError(f"recipe has {len(self.names)} fields, got {len(seq)} values")
         flat: list[object] = [self.recipe_id] if self.with_id else []
         for v, t in zip(seq, self.types, strict=True):
-            if TYPES[t][1] > 1:
+            if TYPES[t].count > 1:
                 flat.extend(v)  # type: ignore[arg-type]
             else:
                 flat.append(v)
         body = self._struct.pack(*flat)
-        return HEADER.pack(len(body) + 3, 0x55) + body
+        return HEADER.pack(len(body) + HEADER.size, _DATA) + body
 
 
 # ------------------------------------------------------------------------------------------- events
@@ -292,7 +278,7 @@ class RtdeClientSession:
                 break
             if end - pos < size:
                 break
-            if ptype == 0x55:  # the hot path
+            if ptype == _DATA:  # the hot path
                 self._data(buf, pos + 3, size - 3, arrival_ns, events)
             else:
                 self._reply(chr(ptype), bytes(buf[pos + 3:pos + size]), events)

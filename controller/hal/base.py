@@ -5,7 +5,7 @@ arrival time next to the controller's timestamp, for clock estimation), ``write(
 target for the next control cycle (or ``hold()`` to stop and hold), ``status()`` the link and
 mode summary ``urhil status`` prints. Around them: lifecycle (connect / power up / start the
 robot-side control / recover) and, for the emulator's lockstep clock, ``ack()`` (one input
-package carrying ``input_int_register_47`` per received state).
+package carrying ``models.lockstep.LOCKSTEP_FIELD`` per received state).
 
 Two implementations are chosen in the cell file: ``own`` (controller.driver) and ``ur_rtde``.
 """
@@ -18,15 +18,16 @@ from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
+from urhil.models.safety import EMERGENCY_STOP_MASK, MOTION_SAFETY_MODES, PROTECTIVE_STOP_MASK
+from urhil.models.ur_enums import RobotMode, RuntimeState
 
 Array = NDArray[np.float64]
 
-LOCKSTEP_FIELD = "input_int_register_47"
-PROTECTIVE_STOP_BIT = 1 << 2
-EMERGENCY_STOP_BITS = (1 << 7) | (1 << 8)  # system / robot emergency stopped
-SAFETY_NORMAL, SAFETY_REDUCED = 1, 2
-ROBOT_RUNNING = 7
-RUNTIME_PLAYING = 2
+# safety_status_bits masks (models.safety says which bits and why)
+PROTECTIVE_STOP_BIT = PROTECTIVE_STOP_MASK
+EMERGENCY_STOP_BITS = EMERGENCY_STOP_MASK
+ROBOT_RUNNING = RobotMode.RUNNING
+RUNTIME_PLAYING = RuntimeState.PLAYING
 
 
 class HalError(RuntimeError):
@@ -59,7 +60,7 @@ class ArmState:
     @property
     def moving_ok(self) -> bool:
         """Powered, running and in a safety mode that lets it move."""
-        return (self.robot_mode == ROBOT_RUNNING and self.safety_mode in (SAFETY_NORMAL, SAFETY_REDUCED)
+        return (self.robot_mode == ROBOT_RUNNING and self.safety_mode in MOTION_SAFETY_MODES
                 and not self.safety_status_bits & (PROTECTIVE_STOP_BIT | EMERGENCY_STOP_BITS))
 
 

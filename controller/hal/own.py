@@ -27,7 +27,6 @@ import numpy as np
 from urhil.controller.driver import ArmDriver, DashboardError, ReverseError, ReversePorts, Sample
 from urhil.controller.driver.rtde_codec import TextMessage
 from urhil.controller.hal.base import (
-    LOCKSTEP_FIELD,
     ArmState,
     Array,
     HalError,
@@ -35,8 +34,9 @@ from urhil.controller.hal.base import (
     StateCallback,
     rate_of,
 )
+from urhil.models.lockstep import LOCKSTEP_FIELD, parse_tick
+from urhil.models.series import E_SERIES_CYCLE_S, cycle_s
 
-TICK_SOURCE = "urhil-lockstep"  # the emulator's lockstep tick (emulator/services/rtde.py)
 OUTPUTS = ("timestamp", "actual_q", "actual_qd", "target_q", "robot_mode", "safety_mode", "runtime_state",
            "safety_status_bits", "speed_scaling", "target_speed_fraction")
 
@@ -56,7 +56,7 @@ class OwnBackend:
             self.driver.rtde.reconnect = False  # relink(), at a cycle the controller chooses
             self.driver.reverse.keepalive_thread = False  # keepalive(), on controller time
         self.driver.rtde.on_connection = self._on_connection
-        self.period = 0.002
+        self.period = E_SERIES_CYCLE_S
         self.auto_ack = True
         self.ack_until = float("inf")  # lockstep: auto_ack leaves states from this controller time unanswered
         self._latest: ArmState | None = None
@@ -75,7 +75,7 @@ class OwnBackend:
     def connect(self) -> None:
         self.driver.connect()
         v = self.driver.rtde.version
-        self.period = 0.002 if v is None or v.major >= 5 else 0.008
+        self.period = cycle_s(v.major) if v is not None else E_SERIES_CYCLE_S
 
     def close(self) -> None:
         self.driver.close()
@@ -130,13 +130,9 @@ class OwnBackend:
             self._cycle_end(st.t_ctrl, True)
 
     def _on_text(self, ev: TextMessage) -> None:
-        if ev.source == TICK_SOURCE and ev.message.startswith("tick "):
-            try:
-                t = float(ev.message[5:])
-            except ValueError:
-                return
-            if t > self.cycle_t:
-                self._cycle_end(t, False)
+        t = parse_tick(ev.source, ev.message)
+        if t is not None and t > self.cycle_t:
+            self._cycle_end(t, False)
 
     def _cycle_end(self, t: float, with_state: bool) -> None:
         self.cycle_t, self.cycle_state = t, with_state

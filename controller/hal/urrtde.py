@@ -51,11 +51,13 @@ from urhil.controller.hal.base import (
     rate_of,
 )
 from urhil.controller.hal.urrtde_control import ControlProcess
+from urhil.models.series import E_SERIES_CYCLE_S, E_SERIES_MAJOR, cycle_s
+from urhil.models.ur_enums import RobotMode, RuntimeState
 
 POLL = 0.0004  # s between timestamp polls (the sleep overshoots to ~0.5 ms)
 SERVO_LOOKAHEAD, SERVO_GAIN = 0.03, 2000  # as the own backend's robot program
 STOP_ACC = 4.0  # rad/s², the hold's deceleration (as the own backend)
-PROGRAM_STATES = {0: "STOPPING", 1: "STOPPED", 2: "PLAYING", 3: "PAUSING", 4: "PAUSED", 5: "RESUMING"}
+PROGRAM_STATES = {int(s): s.name for s in RuntimeState}
 
 
 def _import() -> tuple[Any, Any, Any]:
@@ -76,7 +78,7 @@ class UrRtdeBackend:
             raise HalError("clock: lockstep needs backend: own (ur_rtde cannot answer the lockstep register)")
         self.name, self.host = name, host
         self._rr, _, self._dc = _import()  # rtde_control itself is imported by the control process
-        self.period = 0.002
+        self.period = E_SERIES_CYCLE_S
         self.recv: Any = None
         self.ctrl: ControlProcess | None = None
         self.dash: Any = None
@@ -100,8 +102,8 @@ class UrRtdeBackend:
         try:
             major = int(self.dash.polyscopeVersion().split()[-1].split(".")[0])
         except (ValueError, IndexError, RuntimeError):
-            major = 5
-        self.period = 0.002 if major >= 5 else 0.008
+            major = E_SERIES_MAJOR
+        self.period = cycle_s(major)
         try:
             self.recv = self._rr.RTDEReceiveInterface(self.host, 1.0 / self.period)
         except RuntimeError as e:
@@ -131,7 +133,7 @@ class UrRtdeBackend:
         if st.robot_mode == ROBOT_RUNNING:
             return
         self.dash.powerOn()
-        while (st := self._wait_state(end)).robot_mode not in (5, ROBOT_RUNNING):  # IDLE: powered, brakes on
+        while (st := self._wait_state(end)).robot_mode not in (RobotMode.IDLE, ROBOT_RUNNING):  # powered, brakes on
             self._sleep_until(end, "powered")
         self.dash.brakeRelease()
         while self._wait_state(end).robot_mode != ROBOT_RUNNING:

@@ -36,8 +36,7 @@ from dataclasses import dataclass
 from enum import Enum, auto
 
 from urhil.emulator.arm.enums import ReportLevel, RobotMode, SafetyMode
-
-UNLOCK_LOCKOUT_S = 5.0  # a protective stop cannot be unlocked during its first 5 s
+from urhil.models.safety import PROTECTIVE_STOP_LOCKOUT_S as UNLOCK_LOCKOUT_S
 
 
 class Event(Enum):

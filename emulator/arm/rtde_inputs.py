@@ -14,6 +14,7 @@ from collections.abc import Callable
 from typing import Any
 
 from urhil.emulator.arm.status import ArmStatus
+from urhil.models.rtde import BIT_REGISTERS, REGISTERS, WORD_BIT_REGISTERS, bit_word_name
 
 _CURRENT_RANGE = (0.004, 0.020)  # A
 _VOLTAGE_RANGE = (0.0, 10.0)  # V
@@ -63,11 +64,10 @@ def _bind(fn: Callable[[ArmStatus, int, Any], None], n: int) -> _Setter:
 
 # plain register fields: name -> setter
 _REGISTER_SETTERS: dict[str, _Setter] = {
-    "input_bit_registers0_to_31": _bind(_set_word, 0),
-    "input_bit_registers32_to_63": _bind(_set_word, 32),
-    **{f"input_bit_register_{n}": _bind(_set_bit, n) for n in range(64, 128)},
-    **{f"input_int_register_{n}": _bind(_set_int, n) for n in range(48)},
-    **{f"input_double_register_{n}": _bind(_set_double, n) for n in range(48)},
+    **{bit_word_name("input", w): _bind(_set_word, 32 * w) for w in range(WORD_BIT_REGISTERS // 32)},
+    **{f"input_bit_register_{n}": _bind(_set_bit, n) for n in range(WORD_BIT_REGISTERS, BIT_REGISTERS)},
+    **{f"input_int_register_{n}": _bind(_set_int, n) for n in range(REGISTERS)},
+    **{f"input_double_register_{n}": _bind(_set_double, n) for n in range(REGISTERS)},
 }
 
 

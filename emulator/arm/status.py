@@ -15,6 +15,9 @@ from dataclasses import dataclass, field
 
 from urhil.emulator.arm.enums import ControlMode, JointMode, RobotMode, RuntimeState, SafetyMode
 from urhil.emulator.version import SoftwareVersion
+from urhil.models.rtde import REGISTERS
+from urhil.models.safety import safety_status_bits
+from urhil.models.ur_enums import robot_status_bits
 
 Vec6 = tuple[float, float, float, float, float, float]
 Vec3 = tuple[float, float, float]
@@ -26,12 +29,12 @@ ZERO3: Vec3 = (0.0, 0.0, 0.0)
 class Registers:
     """General-purpose RTDE registers, both directions (ints and doubles 0-47, bits 0-127)."""
 
-    input_int: list[int] = field(default_factory=lambda: [0] * 48)
-    input_double: list[float] = field(default_factory=lambda: [0.0] * 48)
-    input_bits: int = 0  # bit n = input_bit_register n, 0..127
-    output_int: list[int] = field(default_factory=lambda: [0] * 48)
-    output_double: list[float] = field(default_factory=lambda: [0.0] * 48)
-    output_bits: int = 0  # bit n = output_bit_register n, 0..127
+    input_int: list[int] = field(default_factory=lambda: [0] * REGISTERS)
+    input_double: list[float] = field(default_factory=lambda: [0.0] * REGISTERS)
+    input_bits: int = 0  # bit n = input_bit_register n, 0 .. BIT_REGISTERS - 1
+    output_int: list[int] = field(default_factory=lambda: [0] * REGISTERS)
+    output_double: list[float] = field(default_factory=lambda: [0.0] * REGISTERS)
+    output_bits: int = 0  # bit n = output_bit_register n, 0 .. BIT_REGISTERS - 1
 
 
 @dataclass
@@ -139,32 +142,10 @@ class ArmStatus:
 
     @property
     def robot_status_bits(self) -> int:
-        return (int(self.is_power_on) | int(self.is_program_running) << 1
-                | int(self.teach_button_pressed) << 2 | int(self.power_button_pressed) << 3)
+        return robot_status_bits(self.is_power_on, self.is_program_running, self.teach_button_pressed,
+                                 self.power_button_pressed)
 
     @property
     def safety_status_bits(self) -> int:
         """RTDE safety_status_bits, derived from the safety status."""
-        s = self.safety_status
-        bits = 0
-        if s == SafetyMode.NORMAL:
-            bits |= 1 << 0
-        if s == SafetyMode.REDUCED:
-            bits |= 1 << 1
-        if s == SafetyMode.PROTECTIVE_STOP:
-            bits |= 1 << 2
-        if s == SafetyMode.RECOVERY:
-            bits |= 1 << 3
-        if s in (SafetyMode.SAFEGUARD_STOP, SafetyMode.AUTOMATIC_MODE_SAFEGUARD_STOP):
-            bits |= 1 << 4
-        if s == SafetyMode.SYSTEM_EMERGENCY_STOP:
-            bits |= 1 << 5 | 1 << 7
-        if s == SafetyMode.ROBOT_EMERGENCY_STOP:
-            bits |= 1 << 6 | 1 << 7
-        if s == SafetyMode.VIOLATION:
-            bits |= 1 << 8
-        if s == SafetyMode.FAULT:
-            bits |= 1 << 9
-        if s not in (SafetyMode.NORMAL, SafetyMode.REDUCED, SafetyMode.RECOVERY):
-            bits |= 1 << 10
-        return bits
+        return safety_status_bits(self.safety_status)

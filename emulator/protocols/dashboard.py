@@ -27,8 +27,9 @@ The session changes no arm state itself: power, brakes, programs and protective 
 backend (the emulated arm), including their delays and refusals. The session only parses, calls and
 formats, which includes the wire names of robot mode, safety mode/status and program state.
 
-Reply strings follow /work/shared/docs/ur-primary-dashboard.md section 8.3. Wording no client pins
-down is marked [U] next to its constant.
+Reply strings follow UR's "Dashboard Server" guides (CB-Series and e-Series), as ``models.dashboard``
+holds them, and what ur_client_library, ur_rtde and the ROS drivers match them against. Wording no
+client pins down is marked [U] next to its constant.
 """
 
 from __future__ import annotations
@@ -40,11 +41,13 @@ from dataclasses import dataclass
 from functools import lru_cache
 from typing import Literal, Protocol
 
-from urhil.emulator.arm.enums import RobotMode, RuntimeState
+from urhil.emulator.arm.enums import RobotMode, RuntimeState, SafetyMode
 from urhil.emulator.arm.status import ArmStatus
-from urhil.emulator.version import SoftwareVersion
+from urhil.models import dashboard as ur
+from urhil.models.safety import MODE_OF_STATUS
+from urhil.models.series import SoftwareVersion
 
-GREETING = b"Connected: Universal Robots Dashboard Server\n"
+GREETING = (ur.GREETING + "\n").encode()
 MAX_LINE = 4096  # bytes; a real client never sends more than a path or a popup text
 BUILD_DATE = "Mar 05 2024"  # [U] the "(date)" tail of PolyscopeVersion; no client reads it
 
@@ -101,38 +104,27 @@ def _line(text: str) -> bytes:
 
 
 def _unknown(text: str) -> bytes:
-    return _line(f"could not understand: '{text}'")  # [U] tail after "could not understand"
+    return _line(f"{ur.UNKNOWN}: '{text}'")  # [U] tail after "could not understand"
 
 
 # [X] third-party reading of UR's e-Series dashboard manual; only sent when enforcing local mode.
 NOT_IN_REMOTE_CONTROL = b"Not in remote control\n"
-UNLOCK_REFUSED_TEXT = ("Cannot unlock protective stop until 5s after occurrence. "
-                       "Always inspect cause of protective stop before unlocking")  # [X]
+UNLOCK_REFUSED_TEXT = ur.UNLOCK_REFUSED  # [X]
 
-_ROBOTMODE = {int(m): _line(f"Robotmode: {m.name}") for m in RobotMode}
+_ROBOTMODE = {int(m): _line(f"{ur.ROBOT_MODE}{m.name}") for m in RobotMode}
 
-# Safety status names, 1-22 (doc section 10.2). 10 is printed as UR's enum spells it (URCL
-# datatypes.h); the ROS 2 node's "VALIDATE_JOINT" key is [U] for the wire.
-_SAFETY_NAMES = {
-    1: "NORMAL", 2: "REDUCED", 3: "PROTECTIVE_STOP", 4: "RECOVERY", 5: "SAFEGUARD_STOP",
-    6: "SYSTEM_EMERGENCY_STOP", 7: "ROBOT_EMERGENCY_STOP", 8: "VIOLATION", 9: "FAULT",
-    10: "VALIDATE_JOINT_ID", 11: "UNDEFINED_SAFETY_MODE", 12: "AUTOMATIC_MODE_SAFEGUARD_STOP",
-    13: "SYSTEM_THREE_POSITION_ENABLING_STOP", 14: "TP_THREE_POSITION_ENABLING_STOP",
-    15: "IMMI_EMERGENCY_STOP", 16: "IMMI_SAFEGUARD_STOP", 17: "PROFISAFE_WAITING_FOR_PARAMETERS",
-    18: "PROFISAFE_AUTOMATIC_MODE_SAFEGUARD_STOP", 19: "PROFISAFE_SAFEGUARD_STOP",
-    20: "PROFISAFE_EMERGENCY_STOP", 22: "SAFETY_API_SAFEGUARD_STOP",
-}
-_SAFETYSTATUS = {k: _line(f"Safetystatus: {v}") for k, v in _SAFETY_NAMES.items()}
-# The safety *mode* family stops at 11: the extended stops show as the plain stop they are.
-_MODE_OF_STATUS = {12: 5, 13: 5, 14: 5, 15: 6, 16: 5, 17: 11, 18: 5, 19: 5, 20: 6, 22: 5}
-_SAFETYMODE = {k: _line(f"Safetymode: {_SAFETY_NAMES[_MODE_OF_STATUS.get(k, k)]}") for k in _SAFETY_NAMES}
-_SAFETY_UNDEFINED = 11
+# Safety status names, 1-22. 10 is printed as UR's enum spells it (URCL datatypes.h); the ROS 2
+# node's "VALIDATE_JOINT" key is [U] for the wire.
+_SAFETYSTATUS = {int(m): _line(f"{ur.SAFETY_STATUS}{m.name}") for m in SafetyMode}
+_SAFETYMODE = {int(m): _line(f"{ur.SAFETY_MODE}{MODE_OF_STATUS.get(m, m).name}") for m in SafetyMode}
+_SAFETY_UNDEFINED = int(SafetyMode.UNDEFINED_SAFETY_MODE)
 
 # programState reports the requested end state: PAUSING already reads PAUSED (clients poll for it).
+_STOPPED, _PLAYING, _PAUSED = ur.PROGRAM_STATES
 _PROGRAM_STATE = {
-    int(RuntimeState.STOPPING): "STOPPED", int(RuntimeState.STOPPED): "STOPPED",
-    int(RuntimeState.PLAYING): "PLAYING", int(RuntimeState.RESUMING): "PLAYING",
-    int(RuntimeState.PAUSING): "PAUSED", int(RuntimeState.PAUSED): "PAUSED",
+    int(RuntimeState.STOPPING): _STOPPED, int(RuntimeState.STOPPED): _STOPPED,
+    int(RuntimeState.PLAYING): _PLAYING, int(RuntimeState.RESUMING): _PLAYING,
+    int(RuntimeState.PAUSING): _PAUSED, int(RuntimeState.PAUSED): _PAUSED,
 }
 UNNAMED = "<unnamed>"  # [X] programState / isProgramSaved with nothing loaded
 
@@ -185,10 +177,10 @@ def _safetystatus(s: DashboardSession, _arg: str) -> bytes:
 
 def _program_state(s: DashboardSession, _arg: str) -> bytes:
     st = s.backend.status
-    return _line(f"{_PROGRAM_STATE.get(st.runtime_state, 'STOPPED')} {_program_name(st.loaded_program)}")
+    return _line(f"{_PROGRAM_STATE.get(st.runtime_state, _STOPPED)} {_program_name(st.loaded_program)}")
 
 
-_RUNNING = {True: _line("Program running: true"), False: _line("Program running: false")}
+_RUNNING = {True: _line(f"{ur.PROGRAM_RUNNING}true"), False: _line(f"{ur.PROGRAM_RUNNING}false")}
 _TRUE_FALSE = {True: _line("true"), False: _line("false")}
 
 
@@ -198,7 +190,7 @@ def _running(s: DashboardSession, _arg: str) -> bytes:
 
 def _loaded_program(s: DashboardSession, _arg: str) -> bytes:
     path = s.backend.status.loaded_program
-    return _line(f"Loaded program: {path}") if path else _line("No program loaded")
+    return _line(f"{ur.LOADED_PROGRAM}{path}") if path else _line("No program loaded")
 
 
 def _is_program_saved(s: DashboardSession, _arg: str) -> bytes:
@@ -233,14 +225,14 @@ def _model(s: DashboardSession, _arg: str) -> bytes:
 
 def _popup(s: DashboardSession, arg: str) -> bytes:
     s.backend.popup(arg)
-    return b"showing popup\n"
+    return _line(ur.REPLY_OK["popup"])
 
 
 def _add_to_log(s: DashboardSession, arg: str) -> bytes:
     if not arg:
         return b"No log message to add\n"
     s.backend.add_to_log(arg)
-    return b"Added log message\n"
+    return _line(ur.REPLY_OK["addToLog"])
 
 
 def _set_user_role(s: DashboardSession, arg: str) -> bytes:
@@ -284,7 +276,7 @@ def _support_file(s: DashboardSession, arg: str) -> bytes:
 
 def _quit(s: DashboardSession, _arg: str) -> bytes:
     s.close()
-    return b"Disconnected\n"
+    return _line(ur.REPLY_OK["quit"])
 
 
 # --------------------------------------------------------------------------- command table
@@ -302,24 +294,25 @@ class _Spec:
     remote: bool = False  # refused on an e-Series in local control
 
 
-# First versions from URCL's command tables (doc section 8.3); where old and new tables disagree the
+_OK = ur.REPLY_OK
+# First versions from URCL's command tables; where old and new tables disagree the
 # older (more permissive) bound is kept, as the real controllers at the default versions have both.
 _COMMANDS: dict[str, _Spec] = {
-    "load": _Spec(_loader("Loading program: ", "File not found: ", "Error while loading program: ",
+    "load": _Spec(_loader(_OK["load"], ur.FILE_NOT_FOUND, "Error while loading program: ",
                           lambda b, a: b.load_program(a)), (1, 4), (5, 0), "required", True),
-    "play": _Spec(_checked("Starting program", "Failed to execute: play", lambda b: b.play()),
+    "play": _Spec(_checked(_OK["play"], ur.FAILED_TO_EXECUTE + "play", lambda b: b.play()),
                   (1, 4), (5, 0), remote=True),
-    "stop": _Spec(_checked("Stopped", "Failed to execute: stop", lambda b: b.stop()),
+    "stop": _Spec(_checked(_OK["stop"], ur.FAILED_TO_EXECUTE + "stop", lambda b: b.stop()),
                   (1, 4), (5, 0), remote=True),
-    "pause": _Spec(_checked("Pausing program", "Failed to execute: pause", lambda b: b.pause()),
+    "pause": _Spec(_checked(_OK["pause"], ur.FAILED_TO_EXECUTE + "pause", lambda b: b.pause()),
                    (1, 4), (5, 0), remote=True),
     "quit": _Spec(_quit, (1, 4), (5, 0)),
-    "shutdown": _Spec(_static("Shutting down", lambda b: b.shutdown()), (1, 4), (5, 0)),
+    "shutdown": _Spec(_static(_OK["shutdown"], lambda b: b.shutdown()), (1, 4), (5, 0)),
     "running": _Spec(_running, (1, 6), (5, 0)),
     "robotmode": _Spec(_robotmode, (1, 6), (5, 0)),
     "get loaded program": _Spec(_loaded_program, (1, 6), (5, 0)),
     "popup": _Spec(_popup, (1, 6), (5, 0), "required"),
-    "close popup": _Spec(_static("closing popup", lambda b: b.close_popup()), (1, 6), (5, 0)),
+    "close popup": _Spec(_static(_OK["close popup"], lambda b: b.close_popup()), (1, 6), (5, 0)),
     "addToLog": _Spec(_add_to_log, (1, 8), (5, 0), "optional"),
     "isProgramSaved": _Spec(_is_program_saved, (1, 8), (5, 0)),
     "programState": _Spec(_program_state, (1, 8), (5, 0)),
@@ -330,27 +323,27 @@ _COMMANDS: dict[str, _Spec] = {
     "set operational mode": _Spec(_set_operational_mode, None, (5, 0), "required"),
     "get operational mode": _Spec(_get_operational_mode, None, (5, 6)),
     "clear operational mode": _Spec(_clear_operational_mode, None, (5, 0)),
-    "power on": _Spec(_static("Powering on", lambda b: b.power_on()), (3, 0), (5, 0), remote=True),
-    "power off": _Spec(_static("Powering off", lambda b: b.power_off()), (3, 0), (5, 0), remote=True),
-    "brake release": _Spec(_static("Brake releasing", lambda b: b.brake_release()), (3, 0), (5, 0),
+    "power on": _Spec(_static(_OK["power on"], lambda b: b.power_on()), (3, 0), (5, 0), remote=True),
+    "power off": _Spec(_static(_OK["power off"], lambda b: b.power_off()), (3, 0), (5, 0), remote=True),
+    "brake release": _Spec(_static(_OK["brake release"], lambda b: b.brake_release()), (3, 0), (5, 0),
                            remote=True),
     "safetymode": _Spec(_safetymode, (3, 0), (5, 0)),
     "safetystatus": _Spec(_safetystatus, (3, 11), (5, 4)),
     "unlock protective stop": _Spec(
-        _checked("Protective stop releasing", UNLOCK_REFUSED_TEXT, lambda b: b.unlock_protective_stop()),
+        _checked(_OK["unlock protective stop"], UNLOCK_REFUSED_TEXT, lambda b: b.unlock_protective_stop()),
         (3, 1), (5, 0), remote=True),
-    "close safety popup": _Spec(_static("closing safety popup", lambda b: b.close_safety_popup()),
+    "close safety popup": _Spec(_static(_OK["close safety popup"], lambda b: b.close_safety_popup()),
                                 (3, 1), (5, 0)),
     "load installation": _Spec(
-        _loader("Loading installation: ", "File not found: ", "Failed to load installation: ",
+        _loader(_OK["load installation"], ur.FILE_NOT_FOUND, "Failed to load installation: ",
                 lambda b, a: b.load_installation(a)), (3, 2), (5, 0), "required"),
-    "restart safety": _Spec(_static("Restarting safety", lambda b: b.restart_safety()), (3, 7), (5, 1)),
+    "restart safety": _Spec(_static(_OK["restart safety"], lambda b: b.restart_safety()), (3, 7), (5, 1)),
     "is in remote control": _Spec(_remote, None, (5, 6)),
     "get serial number": _Spec(_serial, (3, 12), (5, 6)),
     "get robot model": _Spec(_model, (3, 12), (5, 6)),
     "generate flight report": _Spec(_flight_report, (3, 13), (5, 8), "optional"),
     "generate support file": _Spec(_support_file, (3, 13), (5, 8), "required"),
-    "saveLog": _Spec(_static("Log saved to disk"), (1, 8), (5, 0)),
+    "saveLog": _Spec(_static(_OK["saveLog"]), (1, 8), (5, 0)),
 }
 
 
@@ -382,7 +375,7 @@ def _dialect(version: SoftwareVersion, build_date: str) -> _Dialect:
             prefixed.append((key + " ", spec))
     prefixed.sort(key=lambda p: -len(p[0]))  # "load installation " before "load "
     return _Dialect(version, e, fold, exact, tuple(prefixed),
-                    _line(f"URSoftware {version} ({build_date})"))
+                    _line(f"{ur.POLYSCOPE_VERSION}{version} ({build_date})"))
 
 
 # --------------------------------------------------------------------------- session

@@ -1,14 +1,16 @@
 """Primary/secondary interface encoders (30001/30002/30011/30012): robot state and robot messages.
 
-Layouts, sizes and values follow /work/shared/docs/ur-primary-dashboard.md §2-§4 (section numbers
-below refer to it). Everything is big-endian; every package is ``int32 length | uint8 type | body``.
+Layouts, sizes and values follow UR's "Client Interface" guide ("Remote Control Via TCP/IP": the
+primary and secondary client interfaces, robot state and robot messages; ``models.primary`` holds
+its numbering), checked against what ur_client_library and python-urx parse and against a URSim
+5.8 capture. Everything is big-endian; every package is ``int32 length | uint8 type | body``.
 
 Robot state (type 16) is built once per 10 Hz tick and sent to every client, so it is one
 precompiled ``struct.Struct`` per layout: the sub-packages that never change (kinematics info,
 configuration data, calibration data, the e-Series internals) are packed once when the encoder is
 made and enter the big struct as ``Ns`` blobs; the rest is one argument tuple per tick.
 
-Sub-package sizes (header included) and order are those of the URSim 5.8 capture (§2.4, App. A):
+Sub-package sizes (header included) and order are those of the URSim 5.8 capture:
 0 robot mode 47, 1 joints 251, 4 cartesian 101, 5 kinematics 225, 9 calibration 53,
 3 masterboard 75, 2 tool 37, 6 configuration 445, 7 force mode 61, 8 additional info 9 (CB3: 7),
 then e-Series only 10 safety data 43, 11 tool communication 26, 12 tool mode 8.
@@ -17,45 +19,31 @@ then e-Series only 10 safety data 43, 11 tool communication 26, 12 tool mode 8.
 from __future__ import annotations
 
 import struct
-from enum import IntEnum
 from itertools import chain
 
 from urhil.emulator.arm.enums import JointMode, MessageSource, ReportLevel, SafetyMode
 from urhil.emulator.arm.status import ArmStatus
-from urhil.emulator.version import SoftwareVersion
-from urhil.models.params import RobotParams
+from urhil.models.params import (
+    EQ_RADIUS_DEFAULT,
+    JOINT_ACCELERATION_DEFAULT,
+    JOINT_SPEED_DEFAULT,
+    TOOL_ACCELERATION_DEFAULT,
+    TOOL_SPEED_DEFAULT,
+    RobotParams,
+)
+from urhil.models.primary import (
+    PROGRAM_STARTED,
+    PROGRAM_STOPPED,
+    READ_ONLY_CODE,
+    MessageType,
+    PackageType,
+    StateType,
+)
+from urhil.models.series import SoftwareVersion
 
-ROBOT_STATE = 16
-ROBOT_MESSAGE = 20
-MAX_PACKAGE = 2000  # python-urx drops anything longer; URCL drops >= 4092 (§2.1)
-
-
-class StateType(IntEnum):
-    ROBOT_MODE = 0
-    JOINT = 1
-    TOOL = 2
-    MASTERBOARD = 3
-    CARTESIAN = 4
-    KINEMATICS = 5
-    CONFIGURATION = 6
-    FORCE_MODE = 7
-    ADDITIONAL_INFO = 8
-    CALIBRATION = 9
-    SAFETY_DATA = 10
-    TOOL_COMMUNICATION = 11
-    TOOL_MODE = 12
-
-
-class MessageType(IntEnum):
-    TEXT = 0
-    PROGRAM_LABEL = 1
-    POPUP = 2
-    VERSION = 3
-    SAFETY_MODE = 5
-    ERROR_CODE = 6
-    KEY = 7
-    REQUEST_VALUE = 9
-    RUNTIME_EXCEPTION = 10
+ROBOT_STATE = PackageType.ROBOT_STATE
+ROBOT_MESSAGE = PackageType.ROBOT_MESSAGE
+MAX_PACKAGE = 2000  # python-urx drops anything longer; URCL drops >= 4092
 
 
 # -- robot state sub-package payload formats (after the 5-byte header) ----------------------------
@@ -81,9 +69,10 @@ _STATIC = frozenset({StateType.KINEMATICS, StateType.CALIBRATION, StateType.CONF
 _CB3_ORDER = (0, 1, 4, 5, 9, 3, 2, 6, 7, 8)
 _E_ORDER = _CB3_ORDER + (10, 11, 12)
 
-# Configuration data constants: URSim 5.8 values (App. A); no client checks them.
-JOINT_MAX_ACCELERATION = 40.0  # rad/s^2
-CONFIG_DEFAULTS = (1.0472, 1.3963, 0.25, 1.2, 0.25)  # vJoint, aJoint, vTool, aTool, eqRadius
+# Configuration data: the motion defaults as URSim 5.8 reports them (joint ones to 4 decimals),
+# vJoint, aJoint, vTool, aTool, eqRadius; no client checks them.
+CONFIG_DEFAULTS = (round(JOINT_SPEED_DEFAULT, 4), round(JOINT_ACCELERATION_DEFAULT, 4), TOOL_SPEED_DEFAULT,
+                   TOOL_ACCELERATION_DEFAULT, EQ_RADIUS_DEFAULT)
 MASTERBOARD_VERSION = 6  # URSim 5.8; the CB3 value is [U]
 CONTROLLER_BOX_TYPE = 4  # URSim 5.8; [U] for other models
 ROBOT_SUB_TYPE_CB3, ROBOT_SUB_TYPE_E = 2, 3  # 3 in the capture; 2 for CB3 per a third-party enum [X]
@@ -106,7 +95,7 @@ def _kinematics(p: RobotParams) -> bytes:
 
 def _configuration(p: RobotParams, e_series: bool) -> bytes:
     limits = chain.from_iterable(zip(p.q_min, p.q_max, strict=True))
-    speeds = chain.from_iterable((v, JOINT_MAX_ACCELERATION) for v in p.qd_max)
+    speeds = chain.from_iterable(zip(p.qd_max, p.qdd_max, strict=True))
     sub_type = ROBOT_SUB_TYPE_E if e_series else ROBOT_SUB_TYPE_CB3
     return _sub(StateType.CONFIGURATION, _FMT[StateType.CONFIGURATION], *limits, *speeds, *CONFIG_DEFAULTS,
                 *p.dh_a, *p.dh_d, *p.dh_alpha_reported, *p.dh_theta,
@@ -130,7 +119,7 @@ class RobotStateEncoder:
 
     ``robot_mode_size=46`` leaves out the reserved byte of robot mode data: python-urx 0.11.0
     (PyPI) recognises its protocol only by that length and treats 47 as an unknown firmware
-    (client-expectations §4); URCL reads the byte as an optional remainder, so 46 is safe for it.
+    (it needs exactly 46); URCL reads the byte as an optional remainder, so 46 is safe for it.
     """
 
     def __init__(self, version: SoftwareVersion, params: RobotParams, *, robot_mode_size: int = 47) -> None:
@@ -207,7 +196,7 @@ class RobotStateEncoder:
 
 
 def controller_timestamp(s: ArmStatus) -> int:
-    """Controller time in ns, as the robot-mode timestamp of the URSim capture suggests (§3.2)."""
+    """Controller time in ns, as the robot-mode timestamp of the URSim capture suggests."""
     return max(0, round(s.time * 1e9))
 
 
@@ -246,7 +235,7 @@ _REPORT_DATA_DEFAULT = struct.Struct(">I")
 def _message(kind: int, body: bytes, text: str | bytes, timestamp: int, source: int) -> bytes:
     raw = text.encode("utf-8", "replace") if isinstance(text, str) else text
     room = MAX_PACKAGE - _MSG_HEAD.size - len(body)
-    if len(raw) > room:  # keep every package parseable by every client (§2.1)
+    if len(raw) > room:  # keep every package parseable by every client
         raw = raw[:max(0, room)]
     size = _MSG_HEAD.size + len(body) + len(raw)
     return _MSG_HEAD.pack(size, ROBOT_MESSAGE, timestamp, source, kind) + body + raw
@@ -283,7 +272,7 @@ def encode_program_label(label_id: int, text: str, *, timestamp: int = 0,
 def encode_popup(title: str, text: str, *, request_id: int = 0, requested_type: int = 8, warning: bool = False,
                  error: bool = False, blocking: bool = False, timestamp: int = 0,
                  source: int = MessageSource.RTMACHINE) -> bytes:
-    """Popup (sub-type 2); requested_type 8 = plain popup (§10.9)."""
+    """Popup (sub-type 2); requested_type 8 = plain popup."""
     t = _title(title)
     body = _POPUP.pack(request_id & _M32, requested_type & _M32, warning, error, blocking, len(t)) + t
     return _message(MessageType.POPUP, body, text, timestamp, source)
@@ -292,7 +281,7 @@ def encode_popup(title: str, text: str, *, request_id: int = 0, requested_type: 
 def encode_safety_mode_message(mode: int, *, code: int = 0, argument: int = 0, report_data_type: int = 0,
                                report_data: int | float = 0, timestamp: int = 0,
                                source: int = MessageSource.RTMACHINE) -> bytes:
-    """Safety-mode change (sub-type 5); send one with NORMAL when a stop clears (§4.6)."""
+    """Safety-mode change (sub-type 5); send one with NORMAL when a stop clears."""
     if report_data_type == 3:
         data: int | float = float(report_data)
     else:
@@ -304,12 +293,11 @@ def encode_safety_mode_message(mode: int, *, code: int = 0, argument: int = 0, r
 
 def encode_error_code(code: int, argument: int, level: int, text: str = "", *, data_type: int = 0,
                       data: int = 0, timestamp: int = 0, source: int = MessageSource.CONTROLLER) -> bytes:
-    """Error code message (sub-type 6): the C<code>A<argument> reports (§4.7)."""
+    """Error code message (sub-type 6): the C<code>A<argument> reports."""
     body = _ERROR_CODE.pack(_i32(code), _i32(argument), _i32(level), data_type & _M32, data & _M32)
     return _message(MessageType.ERROR_CODE, body, text, timestamp, source)
 
 
-READ_ONLY_CODE = 210  # URCL: "primary interface is read-only" (reconnects once and retries)
 
 
 def encode_read_only_error(*, timestamp: int = 0) -> bytes:
@@ -320,17 +308,17 @@ def encode_read_only_error(*, timestamp: int = 0) -> bytes:
 
 def encode_key_message(title: str, text: str, *, code: int = 0, argument: int = 0, timestamp: int = 0,
                        source: int = MessageSource.ROBOTINTERFACE) -> bytes:
-    """Key message (sub-type 7), e.g. ``PROGRAM_XXX_STARTED`` / the program name (§4.8)."""
+    """Key message (sub-type 7), e.g. ``PROGRAM_XXX_STARTED`` / the program name."""
     t = _title(title)
     return _message(MessageType.KEY, _KEY.pack(_i32(code), _i32(argument), len(t)) + t, text, timestamp, source)
 
 
 def encode_program_started(name: str, *, timestamp: int = 0) -> bytes:
-    return encode_key_message("PROGRAM_XXX_STARTED", name, timestamp=timestamp)
+    return encode_key_message(PROGRAM_STARTED, name, timestamp=timestamp)
 
 
 def encode_program_stopped(name: str, *, timestamp: int = 0) -> bytes:
-    return encode_key_message("PROGRAM_XXX_STOPPED", name, timestamp=timestamp)
+    return encode_key_message(PROGRAM_STOPPED, name, timestamp=timestamp)
 
 
 def encode_request_value(request_id: int, requested_type: int, text: str, *, timestamp: int = 0,
@@ -343,5 +331,5 @@ def encode_request_value(request_id: int, requested_type: int, text: str, *, tim
 def encode_runtime_exception(line: int, column: int, text: str, *, timestamp: int = 0,
                              source: int = MessageSource.RTMACHINE) -> bytes:
     """Runtime exception (sub-type 10): 1-based line/column in the sent text, e.g.
-    ``compile_error_name_not_found:calldoesntexist:`` (§4.10)."""
+    ``compile_error_name_not_found:calldoesntexist:``."""
     return _message(MessageType.RUNTIME_EXCEPTION, _TWO_INTS.pack(_i32(line), _i32(column)), text, timestamp, source)

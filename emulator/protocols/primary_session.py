@@ -3,23 +3,23 @@
 Theory of operation
 -------------------
 The controller speaks first: ``initial_bytes(status)`` is the version message, which every client
-expects as the very first package (§2.3). After that the cell sends robot state at 10 Hz to every
+expects as the very first package (UR's "Client Interface" guide). After that the cell sends robot state at 10 Hz to every
 connection, and robot messages (key, text, error code, ...) only where ``wants_message(type)``:
 primary ports (30001, 30011) get all of them, secondary ports (30002, 30012) only the version.
 
-Whatever the client writes is URScript text (§6.1): ``receive_data(data)`` frames it with
+Whatever the client writes is URScript text: ``receive_data(data)`` frames it with
 ``ScriptFramer`` and returns events in arrival order:
 
-* ``KeywordReceived`` for controller keywords (§6.3: ``power on``, ``stop program``, ...),
+* ``KeywordReceived`` for controller keywords (``models.primary.KEYWORDS``: ``power on``, ``stop program``, ...),
 * ``ScriptReceived`` for every complete ``def``/``sec`` program or group of bare statements,
-* on read-only ports (30011/30012) ``InputRejected`` instead of both (§6.5 leaves the real
-  behaviour open; the cell may answer with C210 where the port takes error codes),
+* on read-only ports (30011/30012) ``InputRejected`` instead of both (UR documents the
+  ports, not what they do with script; the cell may answer with C210 where the port takes error codes),
 * ``ScriptDiscarded`` + ``CloseConnection`` when unfinished text exceeds the size cap (a client
   streaming megabytes without ever closing a line or a block): after dropping part of a block
   the rest of the stream cannot be told from statements, so the only safe answer is to close.
 
 ``receive_data(b"")`` means the peer closed: a last line without newline still runs (the
-controller executes what it received even if the peer closes right away, §6.1), an open block is
+controller executes what it received even if the peer closes right away), an open block is
 reported as ``ScriptDiscarded``. After close or overflow all input is ignored.
 
 State transitions (the input is what ``receive_data`` was given):
@@ -42,6 +42,8 @@ from enum import Enum
 from urhil.emulator.arm.status import ArmStatus
 from urhil.emulator.protocols.primary import MessageType, encode_version_message
 from urhil.emulator.protocols.script_framing import DEFAULT_MAX_PENDING, Program, ScriptFramer
+from urhil.models.ports import PORTS
+from urhil.models.primary import KEYWORDS
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,12 +74,9 @@ class CloseConnection:
 
 Event = ScriptReceived | KeywordReceived | InputRejected | ScriptDiscarded | CloseConnection
 
-# URCL / ROS 2 keywords (§6.3) and python-urx's CB2-era toggles. Any other "set ..."/"power ..."
+# URCL / ROS 2 keywords and python-urx's CB2-era toggles. Any other "set ..."/"power ..."
 # line is reported as a keyword as well; the arm treats unknown ones as no-ops.
-CONTROLLER_KEYWORDS = frozenset({
-    "power on", "power off", "set robotmode run", "set unlock protective stop", "stop program",
-    "set sim", "set real",
-})
+CONTROLLER_KEYWORDS = KEYWORDS | {"set sim", "set real"}
 _KEYWORD_LIKE = re.compile(r"(?:set|power)(?: [a-z_]+)+")
 
 
@@ -159,10 +158,10 @@ class ScriptInput:
 
 class PortKind(Enum):
     # value: (port, read-only, receives every robot message)
-    PRIMARY = (30001, False, True)
-    SECONDARY = (30002, False, False)
-    PRIMARY_READONLY = (30011, True, True)
-    SECONDARY_READONLY = (30012, True, False)
+    PRIMARY = (PORTS["primary"], False, True)
+    SECONDARY = (PORTS["secondary"], False, False)
+    PRIMARY_READONLY = (PORTS["primary_ro"], True, True)
+    SECONDARY_READONLY = (PORTS["secondary_ro"], True, False)
 
     @property
     def port(self) -> int:

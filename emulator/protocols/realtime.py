@@ -3,12 +3,11 @@
 Theory of operation
 -------------------
 The packet is ``int32 size`` followed by doubles only, integral quantities (modes, bit masks) as
-doubles holding the integer (reference §7). Each software generation appended fields to the same
-layout, so every version's packet is a prefix of the newest one (§7.2): 1044 bytes for 3.0-3.1,
-1060 for 3.2-3.4, 1108 for 3.5-3.9 and 5.0-5.3, 1116 for 3.10+ and 5.4-5.9, 1220 for 5.10+.
-``RealtimeEncoder`` packs the full 1220-byte layout with one precompiled ``Struct`` (size field
-set to the version's size) and cuts it to length; the cell builds it once per cycle and sends
-the same bytes to every client.
+doubles holding the integer. Each software generation appended fields to the same layout, so
+every version's packet is a prefix of the newest one (``models.realtime`` holds the layout and the
+size per version, as UR's "Client Interface" guide lists them). ``RealtimeEncoder`` packs the full
+1220-byte layout with one precompiled ``Struct`` (size field set to the version's size) and cuts it
+to length; the cell builds it once per cycle and sends the same bytes to every client.
 
 Streaming starts on accept, with no handshake. What a client writes is URScript, framed and
 reported exactly as on 30002; 30013 rejects it (see ``primary_session.ScriptInput``).
@@ -21,21 +20,16 @@ import struct
 from urhil.emulator.arm.status import ArmStatus
 from urhil.emulator.protocols.primary_session import ScriptInput
 from urhil.emulator.protocols.script_framing import DEFAULT_MAX_PENDING
-from urhil.emulator.version import SoftwareVersion
+from urhil.models.realtime import FIELDS, FULL_SIZE, packet_size
+from urhil.models.series import SoftwareVersion
 
-FULL_SIZE = 1220
-_FULL = struct.Struct(">i152d")
+_FULL = struct.Struct(f">i{sum(n for _name, n in FIELDS)}d")
 _Z2, _Z3, _Z6 = (0.0,) * 2, (0.0,) * 3, (0.0,) * 6
 
 
 def realtime_size(version: SoftwareVersion) -> int:
-    """Packet size of this software version (§7.2; the release boundaries are [U])."""
-    v = (version.major, version.minor)
-    if version.major >= 5:
-        return 1108 if v < (5, 4) else 1116 if v < (5, 10) else FULL_SIZE
-    if v < (3, 2):
-        return 1044
-    return 1060 if v < (3, 5) else 1108 if v < (3, 10) else 1116
+    """Packet size of this software version (the release boundaries are [U])."""
+    return packet_size(version.major, version.minor)
 
 
 class RealtimeEncoder:

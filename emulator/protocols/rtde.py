@@ -44,33 +44,36 @@ from typing import Any
 
 from urhil.emulator.arm.status import ArmStatus
 from urhil.emulator.protocols.rtde_fields import (
-    IN_USE,
-    NOT_FOUND,
     InputUnpacker,
     OutputPacker,
     RTDEFieldCatalogue,
     frequency_divisor,
 )
-from urhil.emulator.version import SoftwareVersion
+from urhil.models.rtde import (
+    HEADER,
+    IN_USE,
+    MAX_NAMES_BYTES,
+    MAX_RECIPE_ID,
+    NOT_FOUND,
+    PROTOCOL_VERSIONS,
+    MessageLevel,
+    PackageType,
+)
+from urhil.models.series import SoftwareVersion
 
 # ----------------------------------------------------------------------------- framing
 
-REQUEST_PROTOCOL_VERSION = ord("V")
-GET_URCONTROL_VERSION = ord("v")
-TEXT_MESSAGE = ord("M")
-DATA_PACKAGE = ord("U")
-SETUP_OUTPUTS = ord("O")
-SETUP_INPUTS = ord("I")
-START = ord("S")
-PAUSE = ord("P")
-
-HEADER = struct.Struct(">HB")
-MAX_PACKAGE_SIZE = 0xFFFF
-MAX_NAMES_BYTES = 2048  # RTDE guide: limit of the comma-separated name list
-MAX_RECIPE_ID = 255
+REQUEST_PROTOCOL_VERSION = PackageType.REQUEST_PROTOCOL_VERSION
+GET_URCONTROL_VERSION = PackageType.GET_URCONTROL_VERSION
+TEXT_MESSAGE = PackageType.TEXT_MESSAGE
+DATA_PACKAGE = PackageType.DATA_PACKAGE
+SETUP_OUTPUTS = PackageType.CONTROL_PACKAGE_SETUP_OUTPUTS
+SETUP_INPUTS = PackageType.CONTROL_PACKAGE_SETUP_INPUTS
+START = PackageType.CONTROL_PACKAGE_START
+PAUSE = PackageType.CONTROL_PACKAGE_PAUSE
 
 # text message levels
-EXCEPTION, ERROR, WARNING, INFO = 0, 1, 2, 3
+EXCEPTION, ERROR, WARNING, INFO = MessageLevel
 
 _U16 = struct.Struct(">H")
 _F64 = struct.Struct(">d")
@@ -284,7 +287,7 @@ class RTDEServerSession:
         self.claims = claims
         self.status_provider = status_provider
         self.version = version or catalogue.version
-        self.max_frequency = max_frequency or (500.0 if self.version.is_e_series else 125.0)
+        self.max_frequency = max_frequency or self.version.control_frequency
         self.state = State.SETUP
         self.protocol = 1
         self.output: _OutputRecipe | None = None
@@ -379,7 +382,7 @@ class RTDEServerSession:
             self._error(events, "malformed protocol version request")
             return
         (requested,) = _U16.unpack(payload)
-        accepted = requested in (1, 2)
+        accepted = requested in PROTOCOL_VERSIONS
         if accepted and requested != self.protocol:
             self.protocol = requested
             if self.output is not None:  # data package layout follows the protocol

@@ -1,11 +1,8 @@
-"""RTDE field catalogue: every output and input name, its wire type, and where its value lives.
+"""RTDE field catalogue of the emulated controller: which fields a version offers, and where each
+output's value lives in the arm status.
 
-Type strings are exactly those of ur_client_library's table (urcl drops a package whose layout
-differs from its own table). Each field carries the first CB3 (3.x) and e-Series (5.x) software
-version that has it; a name the emulated version does not have answers ``NOT_FOUND``. Versions
-marked [U] in the reference doc are best guesses, kept here in one place so they are easy to change.
-
-Output values are read from ``ArmStatus`` through a Python expression over ``s`` (the status).
+The fields themselves (names, wire types, first versions) are UR's table in ``models.rtde``; this
+module adds, per output, a Python expression over ``s`` (the ``ArmStatus``) that gives its value.
 Per recipe the catalogue compiles all expressions and one ``struct.Struct`` into a single lambda,
 so packing a 58-field recipe is one Python call plus one ``pack`` (a few µs, no per-field loop).
 """
@@ -19,180 +16,166 @@ from dataclasses import dataclass
 from typing import Any
 
 from urhil.emulator.arm.status import ArmStatus
-from urhil.emulator.version import SoftwareVersion
-
-NOT_FOUND = "NOT_FOUND"
-IN_USE = "IN_USE"
-
-# wire type -> (struct code, element count)
-TYPE_FORMATS: dict[str, tuple[str, int]] = {
-    "BOOL": ("?", 1),
-    "UINT8": ("B", 1),
-    "UINT32": ("I", 1),
-    "UINT64": ("Q", 1),
-    "INT32": ("i", 1),
-    "DOUBLE": ("d", 1),
-    "VECTOR3D": ("d", 3),
-    "VECTOR6D": ("d", 6),
-    "VECTOR6INT32": ("i", 6),
-    "VECTOR6UINT32": ("I", 6),
-}
-
-Since = tuple[int, ...] | None  # None: that series never has the field
-ALL: tuple[Since, Since] = ((3, 0), (5, 0))
-REG_LOW: tuple[Since, Since] = ((3, 4), (5, 0))  # registers 0-23 (ur_rtde's "minor >= 4" check)
-REG_HIGH: tuple[Since, Since] = ((3, 9), (5, 3))  # registers 24-47, bits 64-127
-NEWEST: tuple[Since, Since] = (None, (5, 23))  # [U] fields of the latest e-Series releases only
-
-
-@dataclass(frozen=True)
-class FieldSpec:
-    name: str
-    type: str
-    since: tuple[Since, Since]  # (CB3, e-Series)
-    expr: str = "0"  # outputs: Python expression over ``s: ArmStatus``; unused for inputs
-
-    @property
-    def size(self) -> int:
-        code, count = TYPE_FORMATS[self.type]
-        return struct.calcsize(">" + code) * count
-
-
-def _o(name: str, type_: str, expr: str, since: tuple[Since, Since] = ALL) -> FieldSpec:
-    return FieldSpec(name, type_, since, expr)
-
+from urhil.models.rtde import (
+    BIT_REGISTERS,
+    HEADER,
+    INPUT_FIELDS,
+    NOT_FOUND,
+    OUTPUT_FIELDS,
+    REGISTERS,
+    TYPES,
+    WORD_BIT_REGISTERS,
+    FieldSpec,
+    PackageType,
+    bit_word_name,
+)
+from urhil.models.series import SoftwareVersion
 
 _Z6 = "(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)"  # value of fields ArmStatus does not model
 
-_OUTPUTS: list[FieldSpec] = [
-    _o("timestamp", "DOUBLE", "s.time"),
-    _o("target_q", "VECTOR6D", "s.q_target"),
-    _o("target_qd", "VECTOR6D", "s.qd_target"),
-    _o("target_qdd", "VECTOR6D", "s.qdd_target"),
-    _o("target_current", "VECTOR6D", "s.current_target"),
-    _o("target_moment", "VECTOR6D", "s.moment_target"),
-    _o("actual_q", "VECTOR6D", "s.q_actual"),
-    _o("actual_qd", "VECTOR6D", "s.qd_actual"),
-    _o("actual_current", "VECTOR6D", "s.current_actual"),
-    _o("actual_current_window", "VECTOR6D", "s.current_window", (None, (5, 0))),
-    _o("actual_current_as_torque", "VECTOR6D", "s.torque_actual", (None, (5, 23))),
-    _o("joint_control_output", "VECTOR6D", "s.joint_control_output"),
-    _o("actual_TCP_pose", "VECTOR6D", "s.tcp_pose_actual"),
-    _o("actual_TCP_speed", "VECTOR6D", "s.tcp_speed_actual"),
-    _o("actual_TCP_force", "VECTOR6D", "s.tcp_force_actual"),
-    _o("target_TCP_pose", "VECTOR6D", "s.tcp_pose_target"),
-    _o("target_TCP_speed", "VECTOR6D", "s.tcp_speed_target"),
-    _o("tcp_offset", "VECTOR6D", "s.tcp_offset", ((3, 14), (5, 9))),
-    _o("actual_TCP_acceleration", "VECTOR6D", _Z6, NEWEST),
-    _o("target_TCP_acceleration", "VECTOR6D", _Z6, NEWEST),
-    _o("actual_digital_input_bits", "UINT64", "s.io.digital_in"),
-    _o("actual_configurable_digital_input_bits", "UINT64", "(s.io.digital_in >> 8) & 0xFF", NEWEST),
-    _o("joint_temperatures", "VECTOR6D", "s.joint_temperatures"),
-    _o("actual_execution_time", "DOUBLE", "s.execution_time_ms"),
-    _o("target_execution_time", "DOUBLE", "s.step_time * 1000.0", NEWEST),
-    _o("robot_mode", "INT32", "s.robot_mode"),
-    _o("joint_mode", "VECTOR6INT32", "s.joint_modes"),
-    _o("safety_mode", "INT32", "s.safety_mode"),
-    _o("safety_status", "INT32", "s.safety_status", ((3, 10), (5, 4))),
-    _o("actual_tool_accelerometer", "VECTOR3D", "s.tool_accelerometer"),
-    _o("speed_scaling", "DOUBLE", "s.speed_scaling"),
-    _o("target_speed_fraction", "DOUBLE", "s.speed_slider"),
-    _o("actual_momentum", "DOUBLE", "s.momentum"),
-    _o("actual_main_voltage", "DOUBLE", "s.main_voltage"),
-    _o("actual_robot_voltage", "DOUBLE", "s.robot_voltage"),
-    _o("actual_robot_current", "DOUBLE", "s.robot_current"),
-    _o("actual_joint_voltage", "VECTOR6D", "s.joint_voltage"),
-    _o("actual_digital_output_bits", "UINT64", "s.io.digital_out"),
-    _o("actual_configurable_digital_output_bits", "UINT64", "(s.io.digital_out >> 8) & 0xFF", NEWEST),
-    _o("runtime_state", "UINT32", "s.runtime_state"),
-    _o("elbow_position", "VECTOR3D", "s.elbow_position", ((3, 5), (5, 0))),
-    _o("elbow_velocity", "VECTOR3D", "s.elbow_velocity", ((3, 5), (5, 0))),
-    _o("robot_status_bits", "UINT32", "s.robot_status_bits", ((3, 4), (5, 0))),
-    _o("safety_status_bits", "UINT32", "s.safety_status_bits", ((3, 4), (5, 0))),
-    _o("analog_io_types", "UINT32", "s.io.analog_io_types"),
-    _o("standard_analog_input0", "DOUBLE", "s.io.analog_in[0]"),
-    _o("standard_analog_input1", "DOUBLE", "s.io.analog_in[1]"),
-    _o("standard_analog_output0", "DOUBLE", "s.io.analog_out[0]"),
-    _o("standard_analog_output1", "DOUBLE", "s.io.analog_out[1]"),
-    _o("io_current", "DOUBLE", "s.io.io_current"),
-    _o("euromap67_input_bits", "UINT32", "s.io.euromap67_input_bits"),
-    _o("euromap67_output_bits", "UINT32", "s.io.euromap67_output_bits"),
-    _o("euromap67_24V_voltage", "DOUBLE", "0.0"),
-    _o("euromap67_24V_current", "DOUBLE", "0.0"),
+# Where each output's value lives: a Python expression over ``s: ArmStatus``.
+_SOURCES: dict[str, str] = {
+    "timestamp": "s.time",
+    "target_q": "s.q_target",
+    "target_qd": "s.qd_target",
+    "target_qdd": "s.qdd_target",
+    "target_current": "s.current_target",
+    "target_moment": "s.moment_target",
+    "actual_q": "s.q_actual",
+    "actual_qd": "s.qd_actual",
+    "actual_current": "s.current_actual",
+    "actual_current_window": "s.current_window",
+    "actual_current_as_torque": "s.torque_actual",
+    "joint_control_output": "s.joint_control_output",
+    "actual_TCP_pose": "s.tcp_pose_actual",
+    "actual_TCP_speed": "s.tcp_speed_actual",
+    "actual_TCP_force": "s.tcp_force_actual",
+    "target_TCP_pose": "s.tcp_pose_target",
+    "target_TCP_speed": "s.tcp_speed_target",
+    "tcp_offset": "s.tcp_offset",
+    "actual_TCP_acceleration": _Z6,
+    "target_TCP_acceleration": _Z6,
+    "actual_digital_input_bits": "s.io.digital_in",
+    "actual_configurable_digital_input_bits": "(s.io.digital_in >> 8) & 0xFF",
+    "joint_temperatures": "s.joint_temperatures",
+    "actual_execution_time": "s.execution_time_ms",
+    "target_execution_time": "s.step_time * 1000.0",
+    "robot_mode": "s.robot_mode",
+    "joint_mode": "s.joint_modes",
+    "safety_mode": "s.safety_mode",
+    "safety_status": "s.safety_status",
+    "actual_tool_accelerometer": "s.tool_accelerometer",
+    "speed_scaling": "s.speed_scaling",
+    "target_speed_fraction": "s.speed_slider",
+    "actual_momentum": "s.momentum",
+    "actual_main_voltage": "s.main_voltage",
+    "actual_robot_voltage": "s.robot_voltage",
+    "actual_robot_current": "s.robot_current",
+    "actual_joint_voltage": "s.joint_voltage",
+    "actual_digital_output_bits": "s.io.digital_out",
+    "actual_configurable_digital_output_bits": "(s.io.digital_out >> 8) & 0xFF",
+    "runtime_state": "s.runtime_state",
+    "elbow_position": "s.elbow_position",
+    "elbow_velocity": "s.elbow_velocity",
+    "robot_status_bits": "s.robot_status_bits",
+    "safety_status_bits": "s.safety_status_bits",
+    "analog_io_types": "s.io.analog_io_types",
+    "standard_analog_input0": "s.io.analog_in[0]",
+    "standard_analog_input1": "s.io.analog_in[1]",
+    "standard_analog_output0": "s.io.analog_out[0]",
+    "standard_analog_output1": "s.io.analog_out[1]",
+    "io_current": "s.io.io_current",
+    "euromap67_input_bits": "s.io.euromap67_input_bits",
+    "euromap67_output_bits": "s.io.euromap67_output_bits",
+    "euromap67_24V_voltage": "0.0",
+    "euromap67_24V_current": "0.0",
     # tool board modes use the joint-mode family; the tool follows the last joint
-    _o("tool_mode", "UINT32", "s.joint_modes[5]"),
-    _o("tool_analog_input_types", "UINT32", "s.io.tool_analog_input_types"),
-    _o("tool_analog_input0", "DOUBLE", "s.io.tool_analog_in[0]"),
-    _o("tool_analog_input1", "DOUBLE", "s.io.tool_analog_in[1]"),
-    _o("tool_output_voltage", "INT32", "s.io.tool_output_voltage"),
-    _o("tool_output_current", "DOUBLE", "s.io.tool_output_current"),
-    _o("tool_temperature", "DOUBLE", "s.io.tool_temperature"),
-    _o("tool_output_mode", "UINT8", "0", (None, (5, 2))),
-    _o("tool_digital_output0_mode", "UINT8", "0", (None, (5, 2))),
-    _o("tool_digital_output1_mode", "UINT8", "0", (None, (5, 2))),
-    _o("tcp_force_scalar", "DOUBLE", "s.tcp_force_scalar"),
-    _o("payload", "DOUBLE", "s.payload_mass", ((3, 11), (5, 5, 1))),
-    _o("payload_cog", "VECTOR3D", "s.payload_cog", ((3, 11), (5, 5, 1))),
-    _o("payload_inertia", "VECTOR6D", "s.payload_inertia", ((3, 15), (5, 11))),
-    _o("script_control_line", "UINT32", "s.script_control_line", ((3, 14), (5, 9))),
+    "tool_mode": "s.joint_modes[5]",
+    "tool_analog_input_types": "s.io.tool_analog_input_types",
+    "tool_analog_input0": "s.io.tool_analog_in[0]",
+    "tool_analog_input1": "s.io.tool_analog_in[1]",
+    "tool_output_voltage": "s.io.tool_output_voltage",
+    "tool_output_current": "s.io.tool_output_current",
+    "tool_temperature": "s.io.tool_temperature",
+    "tool_output_mode": "0",
+    "tool_digital_output0_mode": "0",
+    "tool_digital_output1_mode": "0",
+    "tcp_force_scalar": "s.tcp_force_scalar",
+    "payload": "s.payload_mass",
+    "payload_cog": "s.payload_cog",
+    "payload_inertia": "s.payload_inertia",
+    "script_control_line": "s.script_control_line",
     # ArmStatus has no separate raw F/T reading: report the TCP wrench
-    _o("ft_raw_wrench", "VECTOR6D", "s.tcp_force_actual", (None, (5, 9))),
-    _o("joint_position_deviation_ratio", "DOUBLE", "0.0", (None, (5, 8))),
-    _o("collision_detection_ratio", "DOUBLE", "0.0", (None, (5, 8))),
-    _o("time_scale_source", "INT32", "0", NEWEST),
-    _o("wrench_calc_from_currents", "VECTOR6D", "s.tcp_force_actual", NEWEST),
-    _o("actual_robot_energy_consumed", "DOUBLE", "0.0", NEWEST),
-    _o("actual_robot_braking_energy_dissipated", "DOUBLE", "0.0", NEWEST),
-    _o("encoder0_raw", "INT32", "0", NEWEST),
-    _o("encoder1_raw", "INT32", "0", NEWEST),
-    _o("target_gravity", "VECTOR3D", "(0.0, 0.0, -9.82)", NEWEST),
-    _o("target_base_acceleration", "VECTOR6D", _Z6, NEWEST),
-    _o("target_base_wrench", "VECTOR6D", _Z6, NEWEST),
-    _o("control_step", "UINT64", "s.tick", NEWEST),
-]
+    "ft_raw_wrench": "s.tcp_force_actual",
+    "joint_position_deviation_ratio": "0.0",
+    "collision_detection_ratio": "0.0",
+    "time_scale_source": "0",
+    "wrench_calc_from_currents": "s.tcp_force_actual",
+    "actual_robot_energy_consumed": "0.0",
+    "actual_robot_braking_energy_dissipated": "0.0",
+    "encoder0_raw": "0",
+    "encoder1_raw": "0",
+    "target_gravity": "(0.0, 0.0, -9.82)",
+    "target_base_acceleration": _Z6,
+    "target_base_wrench": _Z6,
+    "control_step": "s.tick",
+}
 
 
-def _register_fields(direction: str) -> list[FieldSpec]:
-    """The general-purpose registers of one direction ("input"/"output"), read from ArmStatus."""
-    regs = "s.registers"
-    fields = [
-        _o(f"{direction}_bit_registers0_to_31", "UINT32", f"{regs}.{direction}_bits & 0xFFFFFFFF", REG_LOW),
-        _o(f"{direction}_bit_registers32_to_63", "UINT32",
-           f"({regs}.{direction}_bits >> 32) & 0xFFFFFFFF", REG_LOW),
-    ]
-    fields += [_o(f"{direction}_bit_register_{n}", "BOOL", f"({regs}.{direction}_bits >> {n}) & 1", REG_HIGH)
-               for n in range(64, 128)]
-    for kind, type_ in (("int", "INT32"), ("double", "DOUBLE")):
-        fields += [_o(f"{direction}_{kind}_register_{n}", type_, f"{regs}.{direction}_{kind}[{n}]",
-                      REG_LOW if n < 24 else REG_HIGH) for n in range(48)]
-    return fields
+def _register_sources(direction: str) -> dict[str, str]:
+    """The general-purpose registers of one direction, read from ``ArmStatus.registers``."""
+    bits = f"s.registers.{direction}_bits"
+    out = {bit_word_name(direction, w): f"({bits} >> {32 * w}) & 0xFFFFFFFF"
+           for w in range(WORD_BIT_REGISTERS // 32)}
+    out.update({f"{direction}_bit_register_{n}": f"({bits} >> {n}) & 1"
+                for n in range(WORD_BIT_REGISTERS, BIT_REGISTERS)})
+    for kind in ("int", "double"):
+        out.update({f"{direction}_{kind}_register_{n}": f"s.registers.{direction}_{kind}[{n}]"
+                    for n in range(REGISTERS)})
+    return out
 
 
-_OUTPUTS += _register_fields("output") + _register_fields("input")  # input registers read back
-
-_INPUTS: list[FieldSpec] = [
-    FieldSpec("speed_slider_mask", "UINT32", ALL),
-    FieldSpec("speed_slider_fraction", "DOUBLE", ALL),
-    FieldSpec("standard_digital_output_mask", "UINT8", ALL),
-    FieldSpec("standard_digital_output", "UINT8", ALL),
-    FieldSpec("configurable_digital_output_mask", "UINT8", ALL),
-    FieldSpec("configurable_digital_output", "UINT8", ALL),
-    FieldSpec("tool_digital_output_mask", "UINT8", ALL),
-    FieldSpec("tool_digital_output", "UINT8", ALL),
-    FieldSpec("standard_analog_output_mask", "UINT8", ALL),
-    FieldSpec("standard_analog_output_type", "UINT8", ALL),
-    FieldSpec("standard_analog_output_0", "DOUBLE", ALL),
-    FieldSpec("standard_analog_output_1", "DOUBLE", ALL),
-    # ur_rtde requests it unconditionally: must be VECTOR6D on every emulated default version
-    FieldSpec("external_force_torque", "VECTOR6D", ((3, 14), (5, 9))),
-] + [FieldSpec(f.name, f.type, f.since) for f in _register_fields("input")]
-
-OUTPUT_FIELDS: dict[str, FieldSpec] = {f.name: f for f in _OUTPUTS}
-INPUT_FIELDS: dict[str, FieldSpec] = {f.name: f for f in _INPUTS}
+_SOURCES.update(_register_sources("output"))
+_SOURCES.update(_register_sources("input"))  # input registers read back
 
 
-def _format(fields: Iterable[FieldSpec]) -> str:
-    return "".join(TYPE_FORMATS[f.type][0] * TYPE_FORMATS[f.type][1] for f in fields)
+@dataclass(frozen=True)
+class OutputField:
+    """An output of the RTDE table and where the emulator reads its value."""
+
+    spec: FieldSpec
+    expr: str  # a Python expression over ``s: ArmStatus``
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+    @property
+    def type(self) -> str:
+        return self.spec.type
+
+    @property
+    def size(self) -> int:
+        return self.spec.size
+
+
+def _outputs() -> dict[str, OutputField]:
+    missing = sorted(set(OUTPUT_FIELDS) - set(_SOURCES))
+    if missing:  # a field added to the table needs its source here
+        raise RuntimeError(f"RTDE outputs without a source in the emulator: {missing}")
+    return {name: OutputField(spec, _SOURCES[name]) for name, spec in OUTPUT_FIELDS.items()}
+
+
+OUTPUTS: dict[str, OutputField] = _outputs()
+
+
+def _wire(type_: str) -> tuple[str, int]:
+    t = TYPES[type_]
+    return t.code, t.count
+
+
+def _format(fields: Iterable[OutputField | FieldSpec]) -> str:
+    return "".join(TYPES[f.type].format for f in fields)
 
 
 # ----------------------------------------------------------------------------- outputs
@@ -222,14 +205,15 @@ def _sanitize(value: Any, code: str, count: int) -> list[Any]:
 class OutputPacker:
     """Packs one output recipe, header included, from an ``ArmStatus``: ``packer.pack(status)``."""
 
-    def __init__(self, fields: Sequence[FieldSpec], recipe_id: int | None) -> None:
+    def __init__(self, fields: Sequence[OutputField], recipe_id: int | None) -> None:
         self.fields = tuple(fields)
         self.recipe_id = recipe_id  # None: protocol 1, no id byte
         head = ">HBB" if recipe_id is not None else ">HB"
         self.struct = struct.Struct(head + _format(self.fields))
-        consts = [str(self.struct.size), "85"] + ([str(recipe_id)] if recipe_id is not None else [])
-        exprs = [("*" if TYPE_FORMATS[f.type][1] > 1 else "") + "(" + f.expr + ")" for f in self.fields]
-        # One lambda per recipe: the expressions come from this module's table only.
+        consts = [str(self.struct.size), str(int(PackageType.DATA_PACKAGE))]
+        consts += [str(recipe_id)] if recipe_id is not None else []
+        exprs = [("*" if TYPES[f.type].count > 1 else "") + "(" + f.expr + ")" for f in self.fields]
+        # One lambda per recipe: the expressions come from this module's _SOURCES only.
         self._fast: Callable[[ArmStatus], bytes] = eval(
             "lambda s: _pack(" + ", ".join(consts + exprs) + ")", {"_pack": self.struct.pack})
         self._consts = [int(c) for c in consts]
@@ -248,7 +232,7 @@ class OutputPacker:
                 value = getter(status)
             except Exception:
                 value = 0
-            code, count = TYPE_FORMATS[field.type]
+            code, count = _wire(field.type)
             values += _sanitize(value, code, count)
         return self.struct.pack(*values)
 
@@ -263,8 +247,8 @@ class InputUnpacker:
         self.names = tuple(f.name for f in self.fields)
         self.struct = struct.Struct(">B" + _format(self.fields))
         self.payload_size = self.struct.size
-        self._scalar_only = all(TYPE_FORMATS[f.type][1] == 1 for f in self.fields)
-        self._counts = [TYPE_FORMATS[f.type][1] for f in self.fields]
+        self._scalar_only = all(TYPES[f.type].count == 1 for f in self.fields)
+        self._counts = [TYPES[f.type].count for f in self.fields]
 
     def unpack(self, payload: bytes | bytearray | memoryview) -> dict[str, Any]:
         values = self.struct.unpack(payload)[1:]
@@ -281,10 +265,10 @@ class InputUnpacker:
         """Client-side encoding (tests, tools): header + id + fields."""
         flat: list[Any] = []
         for field in self.fields:
-            code, count = TYPE_FORMATS[field.type]
+            code, count = _wire(field.type)
             flat += _sanitize(values.get(field.name, 0), code, count)
         body = self.struct.pack(recipe_id, *flat)
-        return struct.pack(">HB", len(body) + 3, 85) + body
+        return HEADER.pack(len(body) + HEADER.size, PackageType.DATA_PACKAGE) + body
 
 
 # ----------------------------------------------------------------------------- catalogue
@@ -294,7 +278,7 @@ class RTDEFieldCatalogue:
 
     def __init__(self, version: SoftwareVersion) -> None:
         self.version = version
-        self.outputs = {n: f for n, f in OUTPUT_FIELDS.items() if version.at_least(*f.since)}
+        self.outputs = {n: f for n, f in OUTPUTS.items() if version.at_least(*f.spec.since)}
         self.inputs = {n: f for n, f in INPUT_FIELDS.items() if version.at_least(*f.since)}
 
     def output_type(self, name: str) -> str:

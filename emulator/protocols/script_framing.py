@@ -2,7 +2,9 @@
 
 Theory of operation
 -------------------
-The controller reads plain text and runs what it recognises as complete (reference §6.1, §6.2):
+The controller reads plain text and runs what it recognises as complete (UR's "Client Interface"
+guide: a ``def`` program or a bare statement replaces the running program, a ``sec`` program runs
+beside it):
 
 * a ``def name():`` or ``sec name():`` block, complete at its matching ``end``;
 * anything else outside a block: bare statements (python-urx sends ``movej(...)\\n``) and

@@ -18,13 +18,11 @@ from urhil.emulator.protocols.rtde import (
 )
 from urhil.emulator.protocols.rtde_fields import RTDEFieldCatalogue
 from urhil.emulator.transport.tcp import Connection
+from urhil.models.lockstep import LOCKSTEP_FIELD, TICK_LEVEL, TICK_SOURCE, tick_text
 
 log = logging.getLogger(__name__)
 
 
-LOCKSTEP_FIELD = "input_int_register_47"
-TICK_SOURCE = "urhil-lockstep"  # source of the RTDE text message that ends a cycle without a state
-TICK_LEVEL = 3  # info
 
 
 class RTDEService:
@@ -47,7 +45,7 @@ class RTDEService:
         self.waiting: set[Connection] = set()  # lockstep clients the current cycle waits for
         self.catalogue = RTDEFieldCatalogue(arm.status.version)
         self.claims = InputClaims()
-        self.max_frequency = 500.0 if arm.status.version.is_e_series else 125.0
+        self.max_frequency = arm.status.version.control_frequency
         self.conns: list[Connection] = []
 
     def on_accept(self, conn: Connection) -> None:
@@ -86,6 +84,6 @@ class RTDEService:
                 sent = conn.send(session.encode_outputs(status), droppable=True)
                 if any(LOCKSTEP_FIELD in u.names for u in session.inputs) and not conn.closed:
                     if not sent:
-                        conn.send_unpiped(encode_text_message(f"tick {status.time!r}", TICK_SOURCE, TICK_LEVEL,
+                        conn.send_unpiped(encode_text_message(tick_text(status.time), TICK_SOURCE, TICK_LEVEL,
                                                               session.protocol))
                     self.waiting.add(conn)

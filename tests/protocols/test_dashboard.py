@@ -261,7 +261,9 @@ def test_safety_mode_and_status_names() -> None:
         b.status.safety_mode = mode
         mode_reply = ask(s, "safetymode")
         # The 1-11 family prints its own name; the extended stops print the plain stop they are.
-        plain = "SYSTEM_EMERGENCY_STOP" if mode == SafetyMode.IMMI_EMERGENCY_STOP else "SAFEGUARD_STOP"
+        plain = {SafetyMode.IMMI_EMERGENCY_STOP: "SYSTEM_EMERGENCY_STOP",
+                 SafetyMode.PROFISAFE_EMERGENCY_STOP: "SYSTEM_EMERGENCY_STOP",
+                 SafetyMode.PROFISAFE_WAITING_FOR_PARAMETERS: "UNDEFINED_SAFETY_MODE"}.get(mode, "SAFEGUARD_STOP")
         assert mode_reply == (f"Safetymode: {mode.name}" if mode <= 11 else f"Safetymode: {plain}")
     b.status.safety_status = SafetyMode.VALIDATE_JOINT_ID
     assert ask(s, "safetystatus") == "Safetystatus: VALIDATE_JOINT_ID"
