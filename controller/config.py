@@ -33,7 +33,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from urhil.models.cell import ArmMount, CellDescription
+from urhil.models.cell import DUAL_BASES, ArmMount, CellDescription, row_positions
+from urhil.models.params import MODELS as ROBOT_MODELS
 
 
 class ConfigError(ValueError):
@@ -145,20 +146,20 @@ def from_dict(d: dict) -> ControllerConfig:  # noqa: C901 - to split (#11)
     if unknown:
         raise ConfigError(f"unknown keys {sorted(unknown)}; known: {sorted(KEYS)}")
     model = str(d.get("model", "ur10"))
-    arms_raw = d.get("arms") or [{"name": "left", "host": "127.0.0.2", "base_xyz": [-0.5, 0, 0]},
-                                 {"name": "right", "host": "127.0.0.3", "base_xyz": [0.5, 0, 0]}]
+    arms_raw = d.get("arms") or [{"name": "left", "host": "127.0.0.2", "base_xyz": DUAL_BASES["left"]},
+                                 {"name": "right", "host": "127.0.0.3", "base_xyz": DUAL_BASES["right"]}]
     if len(arms_raw) != 2:
         raise ConfigError("the dual-arm controller takes exactly two arms")
     arms = []
     for i, a in enumerate(arms_raw):
         if "host" not in a:
             raise ConfigError(f"arm {i}: host is required")
-        xyz = tuple(float(v) for v in a.get("base_xyz", (-0.5 + i, 0.0, 0.0)))
+        xyz = tuple(float(v) for v in a.get("base_xyz", row_positions(2)[i]))
         rpy = tuple(float(v) for v in a.get("base_rpy", (0.0, 0.0, 0.0)))
         if len(xyz) != 3 or len(rpy) != 3:
             raise ConfigError(f"arm {i}: base_xyz / base_rpy take 3 numbers")
         m = str(a.get("model", model))
-        if m not in ("ur10", "ur10e"):
+        if m not in ROBOT_MODELS:
             raise ConfigError(f"arm {i}: model must be ur10 or ur10e, got {m!r}")
         arms.append(ArmEntry(str(a.get("name", ("left", "right")[i])), str(a["host"]), m, xyz, rpy))  # type: ignore[arg-type]
     cfg = ControllerConfig(tuple(arms), str(d.get("backend", "own")), str(d.get("pc_host", "127.0.0.1")),

@@ -29,15 +29,18 @@ import dataclasses
 import ipaddress
 from dataclasses import dataclass, field
 
-from urhil.emulator.arm.arm import HOME_Q, ArmConfig
+from urhil.emulator.arm.arm import ArmConfig
 from urhil.emulator.physics.objects import object_from_dict
 from urhil.emulator.sensors.depth import DEFAULT_PORT, DepthSensorSpec
 from urhil.emulator.version import CB3_DEFAULT, E_SERIES_DEFAULT, SoftwareVersion
+from urhil.models.cell import row_positions
 from urhil.models.mjcf import PLATE_BODY, SCENE_BODY, TABLE_BODY
+from urhil.models.params import HOME_Q, get_params
+from urhil.models.params import MODELS as ROBOT_MODELS
 from urhil.models.ports import PORTS
 
 STANDARD_PORTS = PORTS  # a cell's arms use these, offset per arm when they share one address
-MODELS = ("ur10", "ur10e")
+MODELS = tuple(ROBOT_MODELS)
 
 
 class ConfigError(ValueError):
@@ -77,7 +80,7 @@ class CellConfig:
 
 
 def default_version(model: str) -> SoftwareVersion:
-    return E_SERIES_DEFAULT if model == "ur10e" else CB3_DEFAULT
+    return E_SERIES_DEFAULT if get_params(model).e_series else CB3_DEFAULT
 
 
 def _loopback(host: str, what: str) -> str:
@@ -108,7 +111,7 @@ def build(model: str = "ur10", arms: int = 2, clock: str = "realtime", boot: str
     if len(overrides) != arms:
         raise ConfigError("arm list length does not match the arm count")
     specs: list[ArmSpec] = []
-    spacing = 1.0
+    positions = row_positions(arms)
     for i, ov in enumerate(overrides):
         unknown = set(ov) - {"name", "host", "port_offset", "model", "version", "base_xyz",
                              "base_rpy", "serial_number", "initial_q", "boot"}
@@ -121,7 +124,7 @@ def build(model: str = "ur10", arms: int = 2, clock: str = "realtime", boot: str
             version = SoftwareVersion.parse(str(ov["version"])) if "version" in ov else default_version(m)
         except ValueError as e:
             raise ConfigError(f"arm {i}: {e}") from None
-        if version.is_e_series != (m == "ur10e"):
+        if version.is_e_series != get_params(m).e_series:
             raise ConfigError(f"arm {i}: version {version} does not fit model {m} "
                               "(ur10 runs CB3 3.x, ur10e e-Series 5.x)")
         name = str(ov.get("name", names[i]))
@@ -133,8 +136,7 @@ def build(model: str = "ur10", arms: int = 2, clock: str = "realtime", boot: str
         if h == "127.0.0.1":
             raise ConfigError(f"arm {name}: 127.0.0.1 is the PC side (clients serve their reverse "
                               "sockets there); give arms 127.0.0.2 and up")
-        x0 = -spacing * (arms - 1) / 2
-        xyz = tuple(float(v) for v in ov.get("base_xyz", (x0 + i * spacing, 0.0, 0.0)))
+        xyz = tuple(float(v) for v in ov.get("base_xyz", positions[i]))
         rpy = tuple(float(v) for v in ov.get("base_rpy", (0.0, 0.0, 0.0)))
         if len(xyz) != 3 or len(rpy) != 3:
             raise ConfigError(f"arm {name}: base_xyz and base_rpy take 3 numbers")

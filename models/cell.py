@@ -61,13 +61,19 @@ class CellDescription:
         return tuple(a.name for a in self.arms)
 
 
+def row_positions(n: int, spacing: float = DUAL_SPACING) -> tuple[Vec3, ...]:
+    """Where n arms in a row stand: along world x, ``spacing`` apart, centred on x = 0 (two arms:
+    x = -0.5 m and +0.5 m)."""
+    x0 = -spacing * (n - 1) / 2
+    return tuple((x0 + i * spacing, 0.0, 0.0) for i in range(n))
+
+
+DUAL_BASES: dict[str, Vec3] = dict(zip(("left", "right"), row_positions(2), strict=True))
+
+
 def dual_cell(model: str = "ur10", table: bool = True) -> CellDescription:
     """The standard dual-arm cell: left at x = -0.5 m, right at x = +0.5 m."""
-    half = DUAL_SPACING / 2
-    return CellDescription(
-        (ArmMount("left", model, (-half, 0.0, 0.0)), ArmMount("right", model, (half, 0.0, 0.0))),
-        table=table,
-    )
+    return CellDescription(tuple(ArmMount(name, model, xyz) for name, xyz in DUAL_BASES.items()), table=table)
 
 
 def linear_cell(model: str, n: int, spacing: float = DUAL_SPACING, table: bool = True) -> CellDescription:
@@ -78,8 +84,7 @@ def linear_cell(model: str, n: int, spacing: float = DUAL_SPACING, table: bool =
     if n < 1:
         raise ValueError("n must be >= 1")
     names = ("left", "right") if n == 2 else tuple(f"arm{i + 1}" for i in range(n))
-    x0 = -spacing * (n - 1) / 2
     return CellDescription(
-        tuple(ArmMount(nm, model, (x0 + i * spacing, 0.0, 0.0)) for i, nm in enumerate(names)),
+        tuple(ArmMount(nm, model, xyz) for nm, xyz in zip(names, row_positions(n, spacing), strict=True)),
         table=table,
     )

@@ -7,7 +7,8 @@ is followed by the command's argument (``load x.urp`` -> ``Loading program: x.ur
 
 from __future__ import annotations
 
-GREETING = "Connected: Universal Robots Dashboard Server"
+GREETING_HEAD = "Connected"  # what clients check of the greeting
+GREETING = f"{GREETING_HEAD}: Universal Robots Dashboard Server"
 UNKNOWN = "could not understand"  # the head of the reply to a command the server does not know
 
 # The reply of each command that changes something, when it is done (or, for power, begun).

@@ -198,13 +198,14 @@ def ik_all(params: RobotParams, t: Array, q6_free: float = 0.0) -> list[Array]:
     return [np.array(s) for s in _ik(params, t, q6_free)]
 
 
-def _ik(params: RobotParams, t: Array, q6_free: float) -> list[tuple[float, ...]]:  # noqa: C901 - to split (#11)
+def _ik(params: RobotParams, t: Array, q6_free: float) -> list[tuple[float, ...]]:
+    """The closed form in three steps: the shoulder pan from the wrist centre (two branches), the
+    wrist from the rotation left over (two each), the shoulder-elbow plane (two each)."""
     if not is_ur_geometry(params):
         raise ValueError(f"{params.name}: DH table is not of the UR form the closed-form IK assumes")
-    th = params.dh_theta
-    d1, d4, d5, d6 = params.dh_d[0], params.dh_d[3], params.dh_d[4], params.dh_d[5]
-    a2, a3 = params.dh_a[1], params.dh_a[2]
-    (xx, yx, zx, px), (xy, yy, zy, py), (xz, yz, zz, pz) = np.asarray(t, dtype=float)[:3].tolist()
+    d4, d6 = params.dh_d[3], params.dh_d[5]
+    rows = np.asarray(t, dtype=float)[:3].tolist()
+    (_xx, _yx, zx, px), (_xy, _yy, zy, py), _ = rows
     # 1. shoulder pan from the frame-5 origin.
     p5x, p5y = px - d6 * zx, py - d6 * zy
     r2 = p5x * p5x + p5y * p5y
@@ -216,56 +217,72 @@ def _ik(params: RobotParams, t: Array, q6_free: float) -> list[tuple[float, ...]
     root = math.sqrt(r2 - d4 * d4)
     raw: list[tuple[float, ...]] = []
     for t1 in (phi + math.atan2(d4, root), phi + math.atan2(d4, -root)):
-        c1, s1 = math.cos(t1), math.sin(t1)
-        # T16 = A1^-1 T: rows of R16 and p16.
-        r00, r01, r02 = c1 * xx + s1 * xy, c1 * yx + s1 * yy, c1 * zx + s1 * zy
-        r10, r11, r12 = xz, yz, zz
-        r20, r21, r22 = s1 * xx - c1 * xy, s1 * yx - c1 * yy, s1 * zx - c1 * zy
-        p16x, p16y = c1 * px + s1 * py, pz - d1
-        # 2. wrist: R16 = Rz(t234) Ry(-t5) Rz(t6).
-        c5 = max(-1.0, min(1.0, r22))
-        s5_abs = math.hypot(r02, r12)
-        singular = s5_abs < _SING_EPS
-        for s5 in (s5_abs, -s5_abs):
-            t5 = math.atan2(s5, c5)
-            if singular:
-                t6 = q6_free + th[5]
-            else:
-                t6 = math.atan2(-r21 / s5, r20 / s5)
-            c6, s6 = math.cos(t6), math.sin(t6)
-            s5 = math.sin(t5)
-            # Rz(t234) e_x = R16 Rz(-t6) Ry(t5) e_x = R16 (c5 c6, -c5 s6, -s5).
-            wx, wy, wz = c5 * c6, -c5 * s6, -s5
-            c234 = r00 * wx + r01 * wy + r02 * wz
-            s234 = r10 * wx + r11 * wy + r12 * wz
-            t234 = math.atan2(s234, c234)
-            c234, s234 = math.cos(t234), math.sin(t234)
-            # 3. planar shoulder-elbow: origin of frame 4 in frame 1 (its z is d4).
-            x4 = p16x + d6 * s5 * c234 - d5 * s234
-            y4 = p16y + d6 * s5 * s234 + d5 * c234
-            c3 = (x4 * x4 + y4 * y4 - a2 * a2 - a3 * a3) / (2.0 * a2 * a3)
-            if abs(c3) > 1.0:
-                if abs(c3) > 1.0 + 1e-10:
-                    continue  # out of reach on this branch
-                c3 = math.copysign(1.0, c3)
-            s3_abs = math.sqrt(max(0.0, 1.0 - c3 * c3))
-            near_singular = min(s5_abs, s3_abs, root) < 1e-6
-            for s3 in (s3_abs, -s3_abs):
-                t3 = math.atan2(s3, c3)
-                t2 = math.atan2(y4, x4) - math.atan2(a3 * s3, a2 + a3 * c3)
-                q = (t1 - th[0], t2 - th[1], t3 - th[2], t234 - t2 - t3 - th[3], t5 - th[4], t6 - th[5])
-                qw = tuple(_wrap(v) for v in q)
-                # Exact singularities break out of their loops; near them, drop near-duplicates.
-                if not (near_singular and any(
-                        max(abs(_wrap(a - b)) for a, b in zip(qw, o, strict=True)) < 1e-9 for o in raw)):
-                    raw.append(qw)
-                if s3_abs == 0.0:
-                    break
-            if singular:
-                break  # the other sign is the same configuration family
+        _ik_wrist(params, rows, t1, root, q6_free, raw)
         if root == 0.0:
             break
     return raw
+
+
+def _ik_wrist(params: RobotParams, rows: list[list[float]], t1: float, root: float, q6_free: float,
+              raw: list[tuple[float, ...]]) -> None:
+    """2. wrist, for one shoulder pan: R16 = Rz(t234) Ry(-t5) Rz(t6), both signs of t5."""
+    (xx, yx, zx, px), (xy, yy, zy, py), (xz, yz, zz, pz) = rows
+    c1, s1 = math.cos(t1), math.sin(t1)
+    # T16 = A1^-1 T: rows of R16 and p16.
+    r00, r01, r02 = c1 * xx + s1 * xy, c1 * yx + s1 * yy, c1 * zx + s1 * zy
+    r10, r11, r12 = xz, yz, zz
+    r20, r21, r22 = s1 * xx - c1 * xy, s1 * yx - c1 * yy, s1 * zx - c1 * zy
+    p16 = (c1 * px + s1 * py, pz - params.dh_d[0])
+    c5 = max(-1.0, min(1.0, r22))
+    s5_abs = math.hypot(r02, r12)
+    singular = s5_abs < _SING_EPS
+    for s5 in (s5_abs, -s5_abs):
+        t5 = math.atan2(s5, c5)
+        if singular:
+            t6 = q6_free + params.dh_theta[5]
+        else:
+            t6 = math.atan2(-r21 / s5, r20 / s5)
+        c6, s6 = math.cos(t6), math.sin(t6)
+        s5 = math.sin(t5)
+        # Rz(t234) e_x = R16 Rz(-t6) Ry(t5) e_x = R16 (c5 c6, -c5 s6, -s5).
+        wx, wy, wz = c5 * c6, -c5 * s6, -s5
+        t234 = math.atan2(r10 * wx + r11 * wy + r12 * wz, r00 * wx + r01 * wy + r02 * wz)
+        _ik_elbow(params, p16, (t1, t234, t5, t6), min(s5_abs, root), raw)
+        if singular:
+            break  # the other sign is the same configuration family
+
+
+def _ik_elbow(params: RobotParams, p16: tuple[float, float], angles: tuple[float, float, float, float],
+              margin: float, raw: list[tuple[float, ...]]) -> None:
+    """3. the planar shoulder-elbow, for one wrist: both elbow signs, each solution appended once.
+
+    ``margin``: the distance to the shoulder and wrist singularities; near one (or the elbow's),
+    solutions that repeat one already found are dropped.
+    """
+    th, (d5, d6), (a2, a3) = params.dh_theta, params.dh_d[4:6], params.dh_a[1:3]
+    t1, t234, t5, t6 = angles
+    c234, s234, s5 = math.cos(t234), math.sin(t234), math.sin(t5)
+    # origin of frame 4 in frame 1 (its z is d4)
+    x4 = p16[0] + d6 * s5 * c234 - d5 * s234
+    y4 = p16[1] + d6 * s5 * s234 + d5 * c234
+    c3 = (x4 * x4 + y4 * y4 - a2 * a2 - a3 * a3) / (2.0 * a2 * a3)
+    if abs(c3) > 1.0:
+        if abs(c3) > 1.0 + 1e-10:
+            return  # out of reach on this branch
+        c3 = math.copysign(1.0, c3)
+    s3_abs = math.sqrt(max(0.0, 1.0 - c3 * c3))
+    near_singular = min(margin, s3_abs) < 1e-6
+    for s3 in (s3_abs, -s3_abs):
+        t3 = math.atan2(s3, c3)
+        t2 = math.atan2(y4, x4) - math.atan2(a3 * s3, a2 + a3 * c3)
+        q = (t1 - th[0], t2 - th[1], t3 - th[2], t234 - t2 - t3 - th[3], t5 - th[4], t6 - th[5])
+        qw = tuple(_wrap(v) for v in q)
+        # Exact singularities break out of their loops; near them, drop near-duplicates.
+        if not (near_singular and any(
+                max(abs(_wrap(a - b)) for a, b in zip(qw, o, strict=True)) < 1e-9 for o in raw)):
+            raw.append(qw)
+        if s3_abs == 0.0:
+            break
 
 
 def ik_nearest(params: RobotParams, t: Array, q_near: Sequence[float] | Array) -> Array | None:

@@ -92,6 +92,7 @@ class RobotParams:
     name: str  # "ur10" / "ur10e"
     display_name: str  # "UR10" / "UR10e"
     robot_type: int  # primary-interface robot type (2 = UR10, both series)
+    e_series: bool  # its controller: e-Series (software 5.x) or CB3 (3.x)
     kinematics_hash: str  # calib_... that ur_robot_driver computes from the DH below
     joint_names: tuple[str, ...]
     link_names: tuple[str, ...]
@@ -186,6 +187,7 @@ UR10 = RobotParams(
     name="ur10",
     display_name="UR10",
     robot_type=2,
+    e_series=False,
     kinematics_hash="calib_17227329492635474227",
     joint_names=JOINT_NAMES,
     link_names=LINK_NAMES,
@@ -216,6 +218,7 @@ UR10E = RobotParams(
     name="ur10e",
     display_name="UR10e",
     robot_type=2,
+    e_series=True,
     kinematics_hash="calib_5119701370761913513",
     joint_names=JOINT_NAMES,
     link_names=LINK_NAMES,

@@ -24,7 +24,7 @@ from urhil.controller.driver.enums import ProgramState, RobotMode, SafetyMode
 from urhil.models import dashboard as ur
 
 MAX_LINE = 4096
-GREETING_PREFIX = ur.GREETING.split(":", 1)[0]  # "Connected": what scripts check of the greeting
+GREETING_PREFIX = ur.GREETING_HEAD
 
 
 class State(Enum):

@@ -2,10 +2,11 @@
 
 Position: the controller's range from models (q_min/q_max, +-2pi) narrowed by a margin.
 Velocity: models qd_max (120 deg/s base/shoulder, 180 deg/s elbow and wrists).
-Acceleration: UR publishes no joint acceleration limits. DEFAULT_QDD_MAX is the URScript /
-teach-pendant default joint acceleration of movej, 80 deg/s^2 = 1.396 rad/s^2, on every joint:
-conservative (the controllers accept far more; an e-Series configuration reports 40 rad/s^2 as
-its hard limit) and it keeps the emulator's position servos well inside their tracking range.
+Acceleration: UR publishes no joint acceleration limits. DEFAULT_QDD_MAX is the controller's
+default joint acceleration (models.params.JOINT_ACCELERATION_DEFAULT, 80 deg/s^2 = 1.396 rad/s^2)
+on every joint: conservative (the controllers accept far more; the configuration data reports
+models' qdd_max, 40 rad/s^2, as the hard limit) and it keeps the emulator's position servos well
+inside their tracking range.
 Pass qdd_max to JointLimits.for_arm/for_cell for faster moves.
 
 Planners use `limits.scaled(PLAN_SCALE)`: toppra enforces the constraints at its grid points
@@ -22,11 +23,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 from urhil.models.cell import CellDescription
-from urhil.models.params import RobotParams, get_params
+from urhil.models.params import JOINT_ACCELERATION_DEFAULT, RobotParams, get_params
 
 Array = NDArray[np.float64]
 
-DEFAULT_QDD_MAX = math.radians(80.0)  # rad/s^2, per joint (see module docstring)
+DEFAULT_QDD_MAX = JOINT_ACCELERATION_DEFAULT  # rad/s^2, per joint (see module docstring)
 DEFAULT_POS_MARGIN = math.radians(1.0)  # rad kept clear of each position limit
 PLAN_SCALE = 0.98  # planners aim at this fraction of the velocity/acceleration limits
 

@@ -14,7 +14,6 @@ keywords, programs, RTDE inputs) arrive as method calls between cycles, on the c
 from __future__ import annotations
 
 import logging
-import math
 import os
 from dataclasses import dataclass, field
 
@@ -33,10 +32,10 @@ from urhil.emulator.arm.program import Program, ProgramSlot
 from urhil.emulator.arm.status import ArmStatus
 from urhil.emulator.version import SoftwareVersion
 from urhil.models.kinematics import matrix_to_pose
+from urhil.models.params import HOME_Q
 
 log = logging.getLogger(__name__)
 
-HOME_Q = (0.0, -math.pi / 2, math.pi / 2, -math.pi / 2, -math.pi / 2, 0.0)
 STOP_DECEL = 8.0  # rad/s², leading joint, protective (category 2) and program stops
 ESTOP_DECEL = 15.0  # rad/s², category 1 stop before power is cut
 TORQUE_CONSTANT = (0.125, 0.125, 0.125, 0.092, 0.092, 0.092)  # Nm per A [U: plausible, not UR data]
@@ -57,7 +56,7 @@ class ArmConfig:
 
     @property
     def step_ns(self) -> int:
-        return 2_000_000 if self.version.is_e_series else 8_000_000
+        return self.version.cycle_ns
 
 
 class EmulatedArm:

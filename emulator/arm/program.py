@@ -23,6 +23,7 @@ from typing import Protocol
 
 from urhil.emulator.arm.enums import RuntimeState
 from urhil.emulator.arm.messages import KeyMessage, RobotMessage, TextMessage
+from urhil.models.primary import PROGRAM_STARTED, PROGRAM_STOPPED
 
 S = RuntimeState
 
@@ -146,11 +147,11 @@ class ProgramSlot:
             return
         self.program = program
         self.state = S.PLAYING
-        self.outbox.append(KeyMessage("PROGRAM_XXX_STARTED", program.name))
+        self.outbox.append(KeyMessage(PROGRAM_STARTED, program.name))
         self.outbox.extend(self.engine.start(program))
 
     def _end_current(self, already_stopped: bool = False) -> None:
         if self.program is not None:
             if not already_stopped:
                 self.engine.stop()
-            self.outbox.append(KeyMessage("PROGRAM_XXX_STOPPED", self.program.name))
+            self.outbox.append(KeyMessage(PROGRAM_STOPPED, self.program.name))

@@ -22,6 +22,7 @@ urhil driver's (command 8 x int32, trajectory point 14 x int32, script command 8
 from __future__ import annotations
 
 import struct
+from enum import IntEnum
 from typing import Any
 
 from scapy.fields import (
@@ -45,35 +46,33 @@ from scapy.fields import (
 )
 from scapy.layers.inet import TCP
 from scapy.packet import Packet, bind_layers
+from urhil.models import primary, realtime, rtde
+from urhil.models.ports import PORTS
+from urhil.models.primary import MessageType, StateType
+from urhil.models.ur_enums import ReportLevel, RobotMode, RuntimeState, SafetyMode
+
 
 # ---------------------------------------------------------------------------------------- enums
-ROBOT_MODES = {-1: "NO_CONTROLLER", 0: "DISCONNECTED", 1: "CONFIRM_SAFETY", 2: "BOOTING",
-               3: "POWER_OFF", 4: "POWER_ON", 5: "IDLE", 6: "BACKDRIVE", 7: "RUNNING",
-               8: "UPDATING_FIRMWARE"}
-SAFETY_MODES = {1: "NORMAL", 2: "REDUCED", 3: "PROTECTIVE_STOP", 4: "RECOVERY",
-                5: "SAFEGUARD_STOP", 6: "SYSTEM_EMERGENCY_STOP", 7: "ROBOT_EMERGENCY_STOP",
-                8: "VIOLATION", 9: "FAULT", 10: "VALIDATE_JOINT_ID", 11: "UNDEFINED_SAFETY_MODE",
-                12: "AUTOMATIC_MODE_SAFEGUARD_STOP", 13: "SYSTEM_THREE_POSITION_ENABLING_STOP",
-                14: "TP_THREE_POSITION_ENABLING_STOP", 15: "IMMI_EMERGENCY_STOP"}
-RUNTIME_STATES = {0: "STOPPING", 1: "STOPPED", 2: "PLAYING", 3: "PAUSING", 4: "PAUSED",
-                  5: "RESUMING"}
-REPORT_LEVELS = {0: "DEBUG", 1: "INFO", 2: "WARNING", 3: "VIOLATION", 4: "FAULT",
-                 5: "CRITICAL_FAULT"}
-RTDE_TYPES = {ord("V"): "REQUEST_PROTOCOL_VERSION", ord("v"): "GET_URCONTROL_VERSION",
-              ord("M"): "TEXT_MESSAGE", ord("U"): "DATA_PACKAGE",
-              ord("O"): "CONTROL_PACKAGE_SETUP_OUTPUTS", ord("I"): "CONTROL_PACKAGE_SETUP_INPUTS",
-              ord("S"): "CONTROL_PACKAGE_START", ord("P"): "CONTROL_PACKAGE_PAUSE"}
-RTDE_LEVELS = {0: "EXCEPTION", 1: "ERROR", 2: "WARNING", 3: "INFO"}
-PRIMARY_TYPES = {-1: "DISCONNECT", 5: "MODBUS_INFO", 16: "ROBOT_STATE", 20: "ROBOT_MESSAGE",
-                 22: "HMC_MESSAGE", 23: "SAFETY_SETUP_BROADCAST", 24: "SAFETY_COMPLIANCE_TOLERANCES",
-                 25: "PROGRAM_STATE_MESSAGE"}
-STATE_TYPES = {0: "robot_mode_data", 1: "joint_data", 2: "tool_data", 3: "masterboard_data",
-               4: "cartesian_info", 5: "kinematics_info", 6: "configuration_data",
-               7: "force_mode_data", 8: "additional_info", 9: "calibration_data",
-               10: "safety_data", 11: "tool_communication_info", 12: "tool_mode_info",
-               13: "singularity_info"}
-MESSAGE_TYPES = {0: "text", 1: "program_label", 2: "popup", 3: "version", 5: "safety_mode",
-                 6: "error_code", 7: "key", 8: "var", 9: "request_value", 10: "runtime_exception"}
+def _names(enum: type[IntEnum]) -> dict[int, str]:
+    return {int(m): m.name for m in enum}
+
+
+ROBOT_MODES = _names(RobotMode)
+SAFETY_MODES = _names(SafetyMode)
+RUNTIME_STATES = _names(RuntimeState)
+REPORT_LEVELS = _names(ReportLevel)
+RTDE_TYPES = _names(rtde.PackageType)
+RTDE_LEVELS = _names(rtde.MessageLevel)
+PRIMARY_TYPES = _names(primary.PackageType)
+# The sub-package and message names these captures print (snake case, "robot_message.key").
+STATE_TYPES = {StateType.ROBOT_MODE: "robot_mode_data", StateType.JOINT: "joint_data",
+               StateType.TOOL: "tool_data", StateType.MASTERBOARD: "masterboard_data",
+               StateType.CARTESIAN: "cartesian_info", StateType.KINEMATICS: "kinematics_info",
+               StateType.CONFIGURATION: "configuration_data", StateType.FORCE_MODE: "force_mode_data",
+               StateType.ADDITIONAL_INFO: "additional_info", StateType.CALIBRATION: "calibration_data",
+               StateType.SAFETY_DATA: "safety_data", StateType.TOOL_COMMUNICATION: "tool_communication_info",
+               StateType.TOOL_MODE: "tool_mode_info", StateType.SINGULARITY: "singularity_info"}
+MESSAGE_TYPES = {int(m): m.name.lower() for m in MessageType}
 URCL_CONTROL_MODES = {-2: "STOPPED", -1: "UNINITIALIZED", 0: "IDLE", 1: "SERVOJ", 2: "SPEEDJ",
                       3: "FORWARD", 4: "SPEEDL", 5: "POSE", 6: "FREEDRIVE", 7: "TOOL_IN_CONTACT",
                       8: "TORQUE"}
@@ -209,14 +208,19 @@ def _bind(lower: type[Packet], field_name: str, pairs: list[tuple[type[Packet], 
         bind_layers(lower, cls, **{field_name: value})
 
 
-_bind(RTDEToRobot, "type", [(RTDERequestProtocolVersion, ord("V")), (RTDETextMessage, ord("M")),
-                            (RTDESetupOutputs, ord("O")), (RTDESetupInputs, ord("I")),
-                            (RTDEDataPackage, ord("U"))])
-_bind(RTDEFromRobot, "type", [(RTDEAccepted, ord("V")), (RTDEURControlVersion, ord("v")),
-                              (RTDETextMessage, ord("M")), (RTDESetupReply, ord("O")),
-                              (RTDESetupReply, ord("I")), (RTDEAccepted, ord("S")),
-                              (RTDEAccepted, ord("P")), (RTDEDataPackage, ord("U"))])
+_R = rtde.PackageType
+_bind(RTDEToRobot, "type", [(RTDERequestProtocolVersion, _R.REQUEST_PROTOCOL_VERSION),
+                            (RTDETextMessage, _R.TEXT_MESSAGE), (RTDESetupOutputs, _R.CONTROL_PACKAGE_SETUP_OUTPUTS),
+                            (RTDESetupInputs, _R.CONTROL_PACKAGE_SETUP_INPUTS),
+                            (RTDEDataPackage, _R.DATA_PACKAGE)])
+_bind(RTDEFromRobot, "type", [(RTDEAccepted, _R.REQUEST_PROTOCOL_VERSION),
+                              (RTDEURControlVersion, _R.GET_URCONTROL_VERSION),
+                              (RTDETextMessage, _R.TEXT_MESSAGE), (RTDESetupReply, _R.CONTROL_PACKAGE_SETUP_OUTPUTS),
+                              (RTDESetupReply, _R.CONTROL_PACKAGE_SETUP_INPUTS),
+                              (RTDEAccepted, _R.CONTROL_PACKAGE_START),
+                              (RTDEAccepted, _R.CONTROL_PACKAGE_PAUSE), (RTDEDataPackage, _R.DATA_PACKAGE)])
 
+# A scapy field per RTDE type (models.rtde.TYPES; tests/capture checks the keys agree).
 RTDE_TYPE_FIELDS: dict[str, Any] = {
     "BOOL": lambda n: ByteField(n, 0), "UINT8": lambda n: ByteField(n, 0),
     "UINT32": lambda n: IntField(n, 0), "INT32": lambda n: SignedIntField(n, 0),
@@ -225,8 +229,6 @@ RTDE_TYPE_FIELDS: dict[str, Any] = {
     "VECTOR6INT32": lambda n: _ints(n, 6),
     "VECTOR6UINT32": lambda n: FieldListField(n, [0] * 6, IntField("", 0), count_from=lambda p: 6),
 }
-RTDE_TYPE_SIZES = {"BOOL": 1, "UINT8": 1, "UINT32": 4, "INT32": 4, "UINT64": 8, "DOUBLE": 8,
-                   "VECTOR3D": 24, "VECTOR6D": 48, "VECTOR6INT32": 24, "VECTOR6UINT32": 24}
 _recipe_classes: dict[tuple, type[Packet]] = {}
 
 
@@ -254,7 +256,7 @@ def recipe_field_name(name: str) -> str:
 
 def recipe_size(types: tuple[str, ...]) -> int | None:
     try:
-        return sum(RTDE_TYPE_SIZES[t] for t in types)
+        return sum(rtde.TYPES[t].size for t in types)
     except KeyError:
         return None
 
@@ -462,39 +464,26 @@ class RuntimeExceptionMessage(Packet):
     fields_desc = [SignedIntField("line", 0), SignedIntField("column", 0), StrField("text", b"")]
 
 
-bind_layers(URPrimary, RobotState, type=16)
-bind_layers(URPrimary, RobotMessage, type=20)
-_bind(RobotStateSub, "subtype", [(RobotModeData, 0), (JointData, 1), (ToolData, 2),
-                                 (MasterboardData, 3), (CartesianInfo, 4), (KinematicsInfo, 5),
-                                 (ConfigurationData, 6), (ForceModeData, 7), (CalibrationData, 9),
-                                 (ToolCommunicationInfo, 11), (ToolModeInfo, 12)])
-_bind(RobotMessage, "message_type", [(TextMessage, 0), (ProgramLabelMessage, 1), (PopupMessage, 2),
-                                     (VersionMessage, 3), (SafetyModeMessage, 5),
-                                     (ErrorCodeMessage, 6), (KeyMessage, 7),
-                                     (RequestValueMessage, 9), (RuntimeExceptionMessage, 10)])
+bind_layers(URPrimary, RobotState, type=primary.PackageType.ROBOT_STATE)
+bind_layers(URPrimary, RobotMessage, type=primary.PackageType.ROBOT_MESSAGE)
+_S, _M = StateType, MessageType
+_bind(RobotStateSub, "subtype", [(RobotModeData, _S.ROBOT_MODE), (JointData, _S.JOINT), (ToolData, _S.TOOL),
+                                 (MasterboardData, _S.MASTERBOARD), (CartesianInfo, _S.CARTESIAN),
+                                 (KinematicsInfo, _S.KINEMATICS), (ConfigurationData, _S.CONFIGURATION),
+                                 (ForceModeData, _S.FORCE_MODE), (CalibrationData, _S.CALIBRATION),
+                                 (ToolCommunicationInfo, _S.TOOL_COMMUNICATION), (ToolModeInfo, _S.TOOL_MODE)])
+_bind(RobotMessage, "message_type", [(TextMessage, _M.TEXT), (ProgramLabelMessage, _M.PROGRAM_LABEL),
+                                     (PopupMessage, _M.POPUP), (VersionMessage, _M.VERSION),
+                                     (SafetyModeMessage, _M.SAFETY_MODE), (ErrorCodeMessage, _M.ERROR_CODE),
+                                     (KeyMessage, _M.KEY), (RequestValueMessage, _M.REQUEST_VALUE),
+                                     (RuntimeExceptionMessage, _M.RUNTIME_EXCEPTION)])
 
 
 # ---------------------------------------------------------------------------------------- real-time
-_RT_FIELDS: list[tuple[str, int, int]] = [  # name, doubles, packet size from which it is present
-    ("timestamp", 1, 0), ("q_target", 6, 0), ("qd_target", 6, 0), ("qdd_target", 6, 0),
-    ("i_target", 6, 0), ("m_target", 6, 0), ("q_actual", 6, 0), ("qd_actual", 6, 0),
-    ("i_actual", 6, 0), ("i_control", 6, 0), ("tool_vector_actual", 6, 0),
-    ("tcp_speed_actual", 6, 0), ("tcp_force", 6, 0), ("tool_vector_target", 6, 0),
-    ("tcp_speed_target", 6, 0), ("digital_input_bits", 1, 0), ("motor_temperatures", 6, 0),
-    ("controller_timer", 1, 0), ("test_value", 1, 0), ("robot_mode", 1, 0),
-    ("joint_modes", 6, 0), ("safety_mode", 1, 0), ("internal_1", 6, 0),
-    ("tool_accelerometer", 3, 0), ("internal_2", 6, 0), ("speed_scaling", 1, 0),
-    ("linear_momentum_norm", 1, 0), ("internal_3", 1, 0), ("internal_4", 1, 0),
-    ("v_main", 1, 0), ("v_robot", 1, 0), ("i_robot", 1, 0), ("v_actual", 6, 0),
-    ("digital_outputs", 1, 1060), ("program_state", 1, 1060), ("elbow_position", 3, 1108),
-    ("elbow_velocity", 3, 1108), ("safety_status", 1, 1116), ("unused", 3, 1220),
-    ("payload_mass", 1, 1220), ("payload_cog", 3, 1220), ("payload_inertia", 6, 1220)]
-
-
 def _rt_fields() -> list[Any]:
     out: list[Any] = [SignedIntField("size", None)]
-    end = 4
-    for name, n, _since_size in _RT_FIELDS:
+    end = realtime.SIZE_FIELD
+    for name, n in realtime.FIELDS:
         end += 8 * n
         f = IEEEDoubleField(name, 0.0) if n == 1 else _doubles(name, n)
         out.append(ConditionalField(f, lambda p, e=end: (p.size or 0) >= e))
@@ -509,16 +498,16 @@ class URRealtime(_Sized):
     fields_desc = _rt_fields()
 
     def extract_padding(self, s: bytes) -> tuple[bytes, bytes]:
-        n = max(int(self.size or 0) - 4 - self._body_len(), 0)
+        n = max(int(self.size or 0) - realtime.SIZE_FIELD - self._body_len(), 0)
         return s[:n], s[n:]
 
     def _body_len(self) -> int:
-        end = 4
-        for _name, n, _s in _RT_FIELDS:
+        end = realtime.SIZE_FIELD
+        for _name, n in realtime.FIELDS:
             if end + 8 * n > (self.size or 0):
                 break
             end += 8 * n
-        return end - 4
+        return end - realtime.SIZE_FIELD
 
 
 # ---------------------------------------------------------------------------------------- text
@@ -599,25 +588,25 @@ URCLTrajectorySegment = _segment("URCLTrajectorySegment", URCLTrajectoryPoint)
 URCLScriptCommandSegment = _segment("URCLScriptCommandSegment", URCLScriptCommand)
 URCLResultSegment = _segment("URCLResultSegment", URCLResult)
 
-UR_PORTS = {"dashboard": 29999, "primary": 30001, "secondary": 30002, "realtime": 30003,
-            "rtde": 30004, "primary_ro": 30011, "secondary_ro": 30012, "realtime_ro": 30013}
+UR_PORTS = PORTS
+# ur_client_library's default ports for the sockets its robot program opens to the PC.
 URCL_PORTS = {"reverse": 50001, "script_sender": 50002, "trajectory": 50003, "script_command": 50004}
 
-bind_layers(TCP, RTDEToRobotSegment, dport=30004)
-bind_layers(TCP, RTDEFromRobotSegment, sport=30004)
-for _p in (30001, 30002, 30011, 30012):
-    bind_layers(TCP, URPrimarySegment, sport=_p)
-for _p in (30001, 30002, 30003):
-    bind_layers(TCP, URScriptText, dport=_p)
-for _p in (30003, 30013):
-    bind_layers(TCP, URRealtimeSegment, sport=_p)
-bind_layers(TCP, DashboardLine, sport=29999)
-bind_layers(TCP, DashboardLine, dport=29999)
+bind_layers(TCP, RTDEToRobotSegment, dport=PORTS["rtde"])
+bind_layers(TCP, RTDEFromRobotSegment, sport=PORTS["rtde"])
+for _ch in ("primary", "secondary", "primary_ro", "secondary_ro"):
+    bind_layers(TCP, URPrimarySegment, sport=PORTS[_ch])
+for _ch in ("primary", "secondary", "realtime"):
+    bind_layers(TCP, URScriptText, dport=PORTS[_ch])
+for _ch in ("realtime", "realtime_ro"):
+    bind_layers(TCP, URRealtimeSegment, sport=PORTS[_ch])
+bind_layers(TCP, DashboardLine, sport=PORTS["dashboard"])
+bind_layers(TCP, DashboardLine, dport=PORTS["dashboard"])
 # ur_client_library's default ports: the robot program connects to the PC, so PC -> robot
 # segments come *from* the port. (The urhil driver uses 50001.. too, with its own layouts:
 # ``decode`` tells them apart.)
-bind_layers(TCP, URCLReverseSegment, sport=50001)
-bind_layers(TCP, URCLTrajectorySegment, sport=50003)
-bind_layers(TCP, URCLResultSegment, dport=50003)
-bind_layers(TCP, URCLScriptCommandSegment, sport=50004)
-bind_layers(TCP, URCLResultSegment, dport=50004)
+bind_layers(TCP, URCLReverseSegment, sport=URCL_PORTS["reverse"])
+bind_layers(TCP, URCLTrajectorySegment, sport=URCL_PORTS["trajectory"])
+bind_layers(TCP, URCLResultSegment, dport=URCL_PORTS["trajectory"])
+bind_layers(TCP, URCLScriptCommandSegment, sport=URCL_PORTS["script_command"])
+bind_layers(TCP, URCLResultSegment, dport=URCL_PORTS["script_command"])

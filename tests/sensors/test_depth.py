@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from urhil.emulator.arm.arm import HOME_Q
 from urhil.emulator.physics.world import CellPhysics
 from urhil.emulator.sensors.depth import DepthSensor, DepthSensorSpec, ray_directions
 from urhil.models.cell import dual_cell
 from urhil.models.mjcf import SceneObject
+from urhil.models.params import HOME_Q
 
 # A box floating in front of the arms, off the plate (which ends at y = 0.3): x in [-0.1, 0.1],
 # y in [0.6, 0.8], z in [0.05, 0.25]. The default sensor (0, 1.6, 2) looks at it from +y, above.

@@ -8,7 +8,6 @@ import math
 import numpy as np
 import pytest
 from urhil.emulator import config
-from urhil.emulator.arm.arm import HOME_Q
 from urhil.emulator.cell import Cell
 from urhil.emulator.control_api import ControlServer
 from urhil.emulator.control_client import ControlClient, ControlError
@@ -16,6 +15,7 @@ from urhil.emulator.physics import objects as om
 from urhil.emulator.physics.world import CellPhysics
 from urhil.models.cell import dual_cell
 from urhil.models.mjcf import SceneObject
+from urhil.models.params import HOME_Q
 
 IDENTITY = (1.0, 0.0, 0.0, 0.0)
 

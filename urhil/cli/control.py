@@ -10,13 +10,12 @@
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
 
 import numpy as np
 
-HOME = (0.0, -math.pi / 2, math.pi / 2, -math.pi / 2, -math.pi / 2, 0.0)
+from urhil.models.params import HOME_Q
 
 
 def _confirm(arm: str, what: str) -> bool:
@@ -40,7 +39,7 @@ def _control(args: argparse.Namespace) -> int:
         return 1
     try:
         if args.task == "home":
-            r = c.joint_move(np.array(HOME * 2), 0.5, 0.5)
+            r = c.joint_move(np.array(HOME_Q * 2), 0.5, 0.5)
             print(f"home: {'done' if r.completed else f'stopped: {r.fault}'}")
             return 0 if r.completed else 1
         task = standard_carry(c.kin)

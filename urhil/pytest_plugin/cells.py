@@ -23,9 +23,10 @@ import yaml
 
 from urhil.emulator.control_client import ControlClient, ControlError
 from urhil.emulator.process import EmulatorProcess, SubnetLease, start
+from urhil.models.cell import DUAL_BASES
 
 ARM_NAMES = ("left", "right")
-BASES = {"left": [-0.5, 0.0, 0.0], "right": [0.5, 0.0, 0.0]}
+BASES = {name: list(xyz) for name, xyz in DUAL_BASES.items()}
 # Network-level fault kinds: the only ones a fault proxy can put in front of a real arm.
 NETWORK_KINDS = {"latency", "drop", "stall", "half_open", "disconnect", "slice", "bandwidth",
                  "refuse", "phase_offset"}
