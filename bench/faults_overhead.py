@@ -27,6 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from urhil.emulator.faults.pipes import Drop, FaultPipe, Latency, Stats
 from urhil.emulator.transport.pipe import Pipe
+from urhil.models.ports import PORTS
 
 N = 200_000
 
@@ -96,7 +97,7 @@ def period(seconds: float) -> None:
             if phase != "idle":
                 emu.control.add_fault(kind="latency", arm="left", channel="*", delay=0.005)
             res: dict = {}
-            ths = [threading.Thread(target=arrivals, args=("127.0.0.71", 30004 + off, seconds, res, arm))
+            ths = [threading.Thread(target=arrivals, args=("127.0.0.71", PORTS["rtde"] + off, seconds, res, arm))
                    for arm, off in (("left", 0), ("right", 100))]
             for t in ths:
                 t.start()

@@ -7,6 +7,8 @@ is followed by the command's argument (``load x.urp`` -> ``Loading program: x.ur
 
 from __future__ import annotations
 
+from enum import IntEnum
+
 GREETING_HEAD = "Connected"  # what clients check of the greeting
 GREETING = f"{GREETING_HEAD}: Universal Robots Dashboard Server"
 UNKNOWN = "could not understand"  # the head of the reply to a command the server does not know
@@ -43,5 +45,12 @@ SAFETY_STATUS = "Safetystatus: "
 PROGRAM_RUNNING = "Program running: "
 LOADED_PROGRAM = "Loaded program: "
 POLYSCOPE_VERSION = "URSoftware "  # + the version and " (<build date>)"
-# programState: one of these words, then the loaded program's file name.
-PROGRAM_STATES = ("STOPPED", "PLAYING", "PAUSED")
+
+
+class ProgramState(IntEnum):
+    """The word ``programState`` answers, before the loaded program's file name (values are
+    urhil's: the wire carries the name)."""
+
+    STOPPED = 0
+    PLAYING = 1
+    PAUSED = 2

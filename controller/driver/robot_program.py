@@ -11,6 +11,8 @@ import re
 from dataclasses import dataclass
 from importlib import resources
 
+from urhil.models.rtde import REGISTERS
+
 TEMPLATE_NAME = "urhil_control.script"
 _PLACEHOLDER = re.compile(r"\{\{([A-Z_]+)\}\}")
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]{0,30}")
@@ -52,7 +54,7 @@ def render(cfg: ProgramConfig = ProgramConfig()) -> str:
         if not 0 < port < 65536:
             raise ValueError(f"bad port {port}")
     for reg in (cfg.start_register, cfg.state_register):
-        if not 0 <= reg <= 47:
+        if not 0 <= reg < REGISTERS:
             raise ValueError(f"bad register {reg}")
     values = {
         "NAME": cfg.name,

@@ -220,15 +220,23 @@ _bind(RTDEFromRobot, "type", [(RTDEAccepted, _R.REQUEST_PROTOCOL_VERSION),
                               (RTDEAccepted, _R.CONTROL_PACKAGE_START),
                               (RTDEAccepted, _R.CONTROL_PACKAGE_PAUSE), (RTDEDataPackage, _R.DATA_PACKAGE)])
 
-# A scapy field per RTDE type (models.rtde.TYPES; tests/capture checks the keys agree).
-RTDE_TYPE_FIELDS: dict[str, Any] = {
-    "BOOL": lambda n: ByteField(n, 0), "UINT8": lambda n: ByteField(n, 0),
-    "UINT32": lambda n: IntField(n, 0), "INT32": lambda n: SignedIntField(n, 0),
-    "UINT64": lambda n: LongField(n, 0), "DOUBLE": lambda n: IEEEDoubleField(n, 0.0),
-    "VECTOR3D": lambda n: _doubles(n, 3), "VECTOR6D": lambda n: _doubles(n, 6),
-    "VECTOR6INT32": lambda n: _ints(n, 6),
-    "VECTOR6UINT32": lambda n: FieldListField(n, [0] * 6, IntField("", 0), count_from=lambda p: 6),
+# The scapy field of one element, by struct code (models.rtde.TYPES); BOOL reads as a byte.
+_ELEMENT_FIELDS: dict[str, Any] = {
+    "?": lambda n: ByteField(n, 0), "B": lambda n: ByteField(n, 0), "I": lambda n: IntField(n, 0),
+    "i": lambda n: SignedIntField(n, 0), "Q": lambda n: LongField(n, 0), "d": lambda n: IEEEDoubleField(n, 0.0),
 }
+
+
+def rtde_field(name: str, type_: str) -> Field:
+    """The scapy field of an RTDE variable of this wire type."""
+    t = rtde.TYPES[type_]
+    element = _ELEMENT_FIELDS[t.code]
+    if t.count == 1:
+        return element(name)
+    zero = 0.0 if t.code == "d" else 0
+    return FieldListField(name, [zero] * t.count, element(""), count_from=lambda p, n=t.count: n)
+
+
 _recipe_classes: dict[tuple, type[Packet]] = {}
 
 
@@ -239,7 +247,7 @@ def recipe_class(names: tuple[str, ...], types: tuple[str, ...], with_id: bool =
     if cls is None:
         fields: list[Field] = [ByteField("recipe_id", 0)] if with_id else []
         for n, t in zip(names, types, strict=True):
-            fields.append(RTDE_TYPE_FIELDS[t](recipe_field_name(n)))
+            fields.append(rtde_field(recipe_field_name(n), t))
         cls = type(f"RTDERecipe{len(_recipe_classes) + 1}", (Packet,),
                    {"name": "RTDE data package (recipe)", "fields_desc": fields})
         _recipe_classes[key] = cls

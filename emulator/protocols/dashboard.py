@@ -120,7 +120,7 @@ _SAFETYMODE = {int(m): _line(f"{ur.SAFETY_MODE}{MODE_OF_STATUS.get(m, m).name}")
 _SAFETY_UNDEFINED = int(SafetyMode.UNDEFINED_SAFETY_MODE)
 
 # programState reports the requested end state: PAUSING already reads PAUSED (clients poll for it).
-_STOPPED, _PLAYING, _PAUSED = ur.PROGRAM_STATES
+_STOPPED, _PLAYING, _PAUSED = (s.name for s in ur.ProgramState)
 _PROGRAM_STATE = {
     int(RuntimeState.STOPPING): _STOPPED, int(RuntimeState.STOPPED): _STOPPED,
     int(RuntimeState.PLAYING): _PLAYING, int(RuntimeState.RESUMING): _PLAYING,

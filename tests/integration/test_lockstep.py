@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import time
 
+from urhil.models.lockstep import LOCKSTEP_FIELD
+
 from tests.integration.rtde_probe import RTDEProbe
 
 
@@ -13,7 +15,7 @@ def test_the_cell_waits_for_every_lockstep_client(start_emulator):
     for arm, host in emu.endpoints.items():
         p = RTDEProbe(host)
         p.setup(["timestamp", "actual_q"], 500.0)
-        probes[arm] = (p, p.setup_inputs(["input_int_register_47"]))
+        probes[arm] = (p, p.setup_inputs([LOCKSTEP_FIELD]))
         p.start()
     stamps: dict[str, list[float]] = {arm: [] for arm in probes}
     t0 = time.perf_counter()

@@ -7,14 +7,9 @@ import struct
 import pytest
 from urhil.emulator.arm.enums import RobotMode, RuntimeState
 from urhil.emulator.arm.status import ArmStatus
-from urhil.emulator.protocols.rtde_fields import (
-    INPUT_FIELDS,
-    NOT_FOUND,
-    OUTPUT_FIELDS,
-    RTDEFieldCatalogue,
-    frequency_divisor,
-)
+from urhil.emulator.protocols.rtde_fields import RTDEFieldCatalogue, frequency_divisor
 from urhil.emulator.version import CB3_DEFAULT, E_SERIES_DEFAULT, SoftwareVersion
+from urhil.models.rtde import INPUT_FIELDS, NOT_FOUND, OUTPUT_FIELDS
 
 NEWEST = SoftwareVersion(5, 25, 0, 0)
 
