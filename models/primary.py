@@ -61,6 +61,40 @@ class MessageType(IntEnum):
     RUNTIME_EXCEPTION = 10
 
 
+# Sub-package bodies (after the 5-byte header) as the newest software sends them; a client reads
+# the fields it knows and skips the rest by the length.
+STATE_FORMATS: dict[int, str] = {
+    # timestamp, 7 flags (connected, enabled, power on, e-stopped, protective stopped, program
+    # running, paused), robot mode, control mode, speed fraction, speed scaling, fraction limit, reserved
+    StateType.ROBOT_MODE: "Q???????bBdddB",
+    # per joint: q actual, q target, qd actual, current, voltage, motor temperature, T micro, mode
+    StateType.JOINT: "dddffffB" * 6,
+    StateType.CARTESIAN: "12d",  # TCP pose, TCP offset
+    StateType.KINEMATICS: "6I24dI",  # checksums, DH theta / a / d / alpha, calibration status
+    StateType.CALIBRATION: "6d",
+    StateType.MASTERBOARD: "IIBBddbbddffffBBBIBBB",
+    StateType.TOOL: "BBddfBffB",
+    # joint limits, max speed / acceleration, 5 defaults, DH a / d / alpha / theta, masterboard
+    # version, controller box type, robot type, robot sub-type
+    StateType.CONFIGURATION: "12d12d5d24d4i",
+    StateType.FORCE_MODE: "7d",
+    StateType.ADDITIONAL_INFO: "B??B",  # e-Series; CB3 3.2+ sends CB3_ADDITIONAL_INFO
+    StateType.SAFETY_DATA: "IBB4d",
+    StateType.TOOL_COMMUNICATION: "?IIIff",
+    StateType.TOOL_MODE: "BBB",
+}
+CB3_ADDITIONAL_INFO = "??"
+ROBOT_TYPE_OFFSET = struct.calcsize(">12d12d5d24dii")  # of the robot type in configuration data
+
+# Robot message bodies after the 13-byte header, up to their texts.
+MESSAGE_FORMATS: dict[int, str] = {
+    MessageType.VERSION: "BBii",  # after the project name: major, minor, bugfix, build
+    MessageType.KEY: "iiB",  # code, argument, title length
+    MessageType.ERROR_CODE: "iiiII",  # code, argument, report level, data type, data
+    MessageType.RUNTIME_EXCEPTION: "ii",  # line, column
+    MessageType.SAFETY_MODE: "iiBI",  # code, argument, safety mode, report data type
+}
+
 # Controller keywords: lines the primary and secondary ports take as a command, not as URScript.
 KEYWORDS = frozenset({"power on", "power off", "set robotmode run", "set unlock protective stop",
                       "stop program"})

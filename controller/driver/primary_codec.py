@@ -26,7 +26,15 @@ from dataclasses import dataclass, field
 from enum import Enum
 
 from urhil.models.primary import HEADER as _HDR
-from urhil.models.primary import KEYWORDS, MessageType, PackageType, StateType
+from urhil.models.primary import (
+    KEYWORDS,
+    MESSAGE_FORMATS,
+    ROBOT_TYPE_OFFSET,
+    STATE_FORMATS,
+    MessageType,
+    PackageType,
+    StateType,
+)
 from urhil.models.primary import MESSAGE_HEADER as _MSG
 from urhil.models.primary import SUB_HEADER as _SUB
 
@@ -34,16 +42,17 @@ MAX_PACKAGE = 1 << 20
 ROBOT_STATE, ROBOT_MESSAGE = PackageType.ROBOT_STATE, PackageType.ROBOT_MESSAGE
 
 _I32 = struct.Struct(">i")
-_MODE = struct.Struct(">Q???????bBdd")
-_JOINT = struct.Struct(">dddffffB")
-_POSE = struct.Struct(">6d")
-_POSE2 = struct.Struct(">12d")
-_MASTER = struct.Struct(">IIBBddbbddffffBB")
-_VERSION_TAIL = struct.Struct(">BBii")
-_KEY = struct.Struct(">iiB")
-_ERR = struct.Struct(">iiiII")
-_RTE = struct.Struct(">ii")
-_SAFETY = struct.Struct(">iiBI")
+# The leading fields of each layout the client reads (every version has them).
+_MODE = struct.Struct(">" + STATE_FORMATS[StateType.ROBOT_MODE][:12])  # up to speed scaling
+_JOINT = struct.Struct(">" + STATE_FORMATS[StateType.JOINT][:8])  # one joint
+_POSE = struct.Struct(">6d")  # TCP pose
+_POSE2 = struct.Struct(">" + STATE_FORMATS[StateType.CARTESIAN])  # TCP pose and offset
+_MASTER = struct.Struct(">" + STATE_FORMATS[StateType.MASTERBOARD][:16])  # up to in_reduced_mode
+_VERSION_TAIL = struct.Struct(">" + MESSAGE_FORMATS[MessageType.VERSION])
+_KEY = struct.Struct(">" + MESSAGE_FORMATS[MessageType.KEY])
+_ERR = struct.Struct(">" + MESSAGE_FORMATS[MessageType.ERROR_CODE])
+_RTE = struct.Struct(">" + MESSAGE_FORMATS[MessageType.RUNTIME_EXCEPTION])
+_SAFETY = struct.Struct(">" + MESSAGE_FORMATS[MessageType.SAFETY_MODE])
 
 
 class State(Enum):
@@ -155,8 +164,8 @@ def decode_robot_state(body: bytes) -> RobotState:
             st.cartesian = c
         elif sub == StateType.MASTERBOARD and (mb := _masterboard(p)) is not None:
             st.masterboard = mb
-        elif sub == StateType.CONFIGURATION and len(p) >= 436:
-            st.robot_type = _I32.unpack_from(p, 432)[0]
+        elif sub == StateType.CONFIGURATION and len(p) >= ROBOT_TYPE_OFFSET + _I32.size:
+            st.robot_type = _I32.unpack_from(p, ROBOT_TYPE_OFFSET)[0]
         else:
             st.raw[sub] = p
     return st

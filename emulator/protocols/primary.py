@@ -32,9 +32,12 @@ from urhil.models.params import (
     RobotParams,
 )
 from urhil.models.primary import (
+    CB3_ADDITIONAL_INFO,
+    MESSAGE_FORMATS,
     PROGRAM_STARTED,
     PROGRAM_STOPPED,
     READ_ONLY_CODE,
+    STATE_FORMATS,
     MessageType,
     PackageType,
     StateType,
@@ -48,22 +51,8 @@ MAX_PACKAGE = 2000  # python-urx drops anything longer; URCL drops >= 4092
 
 # -- robot state sub-package payload formats (after the 5-byte header) ----------------------------
 
-_FMT: dict[int, str] = {
-    StateType.ROBOT_MODE: "Q???????bBdddB",  # 46-byte variant drops the final reserved byte
-    StateType.JOINT: "dddffffB" * 6,
-    StateType.CARTESIAN: "12d",
-    StateType.KINEMATICS: "6I24dI",
-    StateType.CALIBRATION: "6d",
-    StateType.MASTERBOARD: "IIBBddbbddffffBBBIBBB",
-    StateType.TOOL: "BBddfBffB",
-    StateType.CONFIGURATION: "12d12d5d24d4i",
-    StateType.FORCE_MODE: "7d",
-    StateType.ADDITIONAL_INFO: "B??B",  # e-Series; CB3 3.2+ sends "??" (python-urx)
-    StateType.SAFETY_DATA: "IBB4d",
-    StateType.TOOL_COMMUNICATION: "?IIIff",
-    StateType.TOOL_MODE: "BBB",
-}
-_CB3_ADDITIONAL_INFO = "??"
+_FMT = STATE_FORMATS  # the 46-byte robot mode variant drops the final reserved byte
+_CB3_ADDITIONAL_INFO = CB3_ADDITIONAL_INFO  # python-urx reads CB3 3.2+'s this way
 _STATIC = frozenset({StateType.KINEMATICS, StateType.CALIBRATION, StateType.CONFIGURATION,
                      StateType.SAFETY_DATA, StateType.TOOL_COMMUNICATION, StateType.TOOL_MODE})
 _CB3_ORDER = (0, 1, 4, 5, 9, 3, 2, 6, 7, 8)
@@ -220,14 +209,14 @@ def encode_robot_state(status: ArmStatus, params: RobotParams) -> bytes:
 _MSG_HEAD = struct.Struct(">iBQbB")  # length, 20, timestamp, source, message type
 PROJECT_NAME = b"URControl"
 BUILD_DATE = b"01-01-2024, 00:00:00"  # DD-MM-YYYY, hh:mm:ss; no client reads it
-_VERSION_BODY = struct.Struct(">BBii")
-_SAFETY_MODE = struct.Struct(">iiBI")
-_ERROR_CODE = struct.Struct(">iiiII")
+_VERSION_BODY = struct.Struct(">" + MESSAGE_FORMATS[MessageType.VERSION])
+_SAFETY_MODE = struct.Struct(">" + MESSAGE_FORMATS[MessageType.SAFETY_MODE])
+_ERROR_CODE = struct.Struct(">" + MESSAGE_FORMATS[MessageType.ERROR_CODE])
 _I32 = struct.Struct(">i")
-_TWO_INTS = struct.Struct(">ii")
+_TWO_INTS = struct.Struct(">" + MESSAGE_FORMATS[MessageType.RUNTIME_EXCEPTION])
 _TWO_UINTS = struct.Struct(">II")
 _POPUP = struct.Struct(">II???B")
-_KEY = struct.Struct(">iiB")
+_KEY = struct.Struct(">" + MESSAGE_FORMATS[MessageType.KEY])
 _REPORT_DATA = {2: struct.Struct(">i"), 3: struct.Struct(">f")}
 _REPORT_DATA_DEFAULT = struct.Struct(">I")
 

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from urhil.models.params import HOME_Q
 
 from tests.integration.controller_cell import free_port_base
-from urhil.cli.control import HOME
 
 
 def cell_file(tmp_path: Path, emu, backend: str = "own") -> Path:
@@ -66,7 +66,7 @@ def test_control_home_then_carry(start_emulator, tmp_path) -> None:
     assert r.returncode == 0 and "home: done" in r.stdout
     for arm in ("left", "right"):
         q = emu.control.trace(arm)[-1][1]
-        assert np.allclose(q, HOME, atol=2e-3), f"{arm} not at home: {q}"
+        assert np.allclose(q, HOME_Q, atol=2e-3), f"{arm} not at home: {q}"
     r = urhil("control", "--config", cfg, "carry", "--speed", "0.2")
     print(r.stdout, r.stderr[-2000:])
     assert r.returncode == 0 and re.search(r"carry: done after \d+ recoveries", r.stdout)
