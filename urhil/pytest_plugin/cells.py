@@ -89,15 +89,17 @@ class UrCell:
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         url = None
         assert proc.stdout is not None
-        deadline = time.monotonic() + 20
+        said: list[str] = []
+        deadline = time.monotonic() + 60
         for line in proc.stdout:
+            said.append(line)
             if m := re.match(r"control: (\S+)", line):
                 url = m.group(1)
             if line.strip() == "ready" or time.monotonic() > deadline:
                 break
         if url is None:
             proc.kill()
-            raise RuntimeError(f"fault proxy for {arm} did not start")
+            raise RuntimeError(f"fault proxy for {arm} did not start:\n" + "".join(said))
         client = ControlClient(url)
         self._proxies[arm] = (proc, client)
         a.upstream, a.host = a.host, listen
