@@ -214,14 +214,21 @@ def test_silent_pc_stops_the_arm_and_the_program_is_restarted(start_emulator) ->
         left.reverse.stream_timeout_ms = 400
         gen = left.start_program()
         q = left.q()
+        q0 = q[0]
         s = left.rtde.wait_next(timeout=WAIT)
         t0 = s.timestamp
-        while s.timestamp - t0 < 0.5:  # accelerate the base joint, then go silent mid-motion
-            q[0] += 0.5 * 0.002 * min(1.0, (s.timestamp - t0) / 0.2)
+        speeds = []
+        # Accelerate the base joint to 0.5 rad/s in 0.2 s, then go silent mid-motion. The target is
+        # a function of controller time, so a PC that skips packages (a loaded host) moves it as fast.
+        while s.timestamp - t0 < 0.5:
+            t = s.timestamp - t0
+            q[0] = q0 + 0.5 * (t * t / 0.4 if t < 0.2 else t - 0.1)
             left.servo(q)
             s = left.rtde.wait_next(after=s.seq, timeout=WAIT)
+            if s.timestamp - t0 > 0.4:
+                speeds.append(abs(s.values["actual_qd"][0]))
         t_silent = s.timestamp
-        assert abs(s.values["actual_qd"][0]) > 0.2
+        assert max(speeds) > 0.2  # moving in the last 0.1 s the PC spoke
         # the arm stops by itself: the program times out and ends
         while s.values["runtime_state"] == RuntimeState.PLAYING and s.timestamp - t_silent < 3.0:
             s = left.rtde.wait_next(after=s.seq, timeout=WAIT)
