@@ -29,13 +29,13 @@ from __future__ import annotations
 
 import math
 import random
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
+from urhil.controller.clock import Deadline
 from urhil.controller.driver import ArmDriver, DriverError, ReverseError, RtdeError, Sample, TrajectoryResult
 from urhil.controller.driver.arm import PHASE_ARMED, PHASE_DONE, PHASE_RUNNING
 from urhil.controller.hal.base import HalError
@@ -44,6 +44,7 @@ from urhil.controller.results import Command, RunResult
 from urhil.controller.supervisor import Fault
 
 if TYPE_CHECKING:
+    from urhil.controller.clock import ControlClock
     from urhil.controller.hal.base import ArmBackend
     from urhil.controller.state import StateSync
     from urhil.controller.supervisor import Supervisor
@@ -78,7 +79,7 @@ class Controller(Protocol):
     sync: StateSync
     supervisor: Supervisor | None
     limits: JointLimits
-    lockstep: bool
+    clock: ControlClock
     record: bool
     commands: list[Command]
     on_cycle: Callable[[int, float], None] | None
@@ -247,7 +248,7 @@ def run_forward(ctrl: Controller, traj: JointTrajectory) -> RunResult:
     """Forward ``traj`` (12 joints) to both arms, start them together, supervise until done."""
     if not isinstance(traj, JointTrajectory):
         raise HalError(f"execution forward takes a JointTrajectory, not {type(traj).__name__}")
-    if ctrl.lockstep:
+    if ctrl.clock.lockstep:
         raise HalError("execution forward runs on the real-time clock only (lockstep: use execution stream)")
     if ctrl.supervisor is None:
         raise HalError("connect() first")
@@ -300,17 +301,17 @@ class _ForwardRun:
 
     def _fault(self, i: int, kind: str, detail: str) -> Fault:
         st = self.sync.latest(i)
-        return Fault(self.ctrl.names[i], kind, detail, time.perf_counter(), st.seq if st else 0,
+        return Fault(self.ctrl.names[i], kind, detail, self.ctrl.clock.now(), st.seq if st else 0,
                      st.t_ctrl if st else 0.0)
 
     def _stop(self, fault: Fault) -> RunResult:
         """Hold both arms (healthy first: idle cancels a forwarded trajectory in the program's next
         cycle), then give the programs still linked a moment to answer, for the record."""
         self.res.fault = self.sup.stop_all(fault)
-        end = time.monotonic() + 0.5
+        moment = Deadline(0.5)
         for d, tid in zip(self.drivers, self.ids, strict=False):
             try:
-                d.wait_trajectory(tid, max(0.0, end - time.monotonic()))
+                d.wait_trajectory(tid, moment.left())
             except ReverseError:
                 pass
         return self.res
@@ -338,64 +339,92 @@ class _ForwardRun:
         late = tau - (start if start is not None else self.t_begin) > self.traj.duration + END_MARGIN  # type: ignore[operator]
         return ("timeout", 0) if late else (None, 0)
 
-    def _loop(self, watch: _PhaseWatch) -> RunResult:  # noqa: C901 - to split (#11)
-        ctrl, sync, sup, res, dt = self.ctrl, self.sync, self.sup, self.res, self.dt
-        token = random.randint(1, 2**31 - 1)
+    def _send(self, watch: _PhaseWatch, token: int) -> Fault | None:
+        """Each arm its part of the waypoints, under the common start token."""
         for i, d in enumerate(self.drivers):
             try:
                 self.ids.append(d.send_trajectory(self.wp.arm(i), start_token=token))
             except (ReverseError, ValueError) as e:
-                return self._stop(self._fault(i, "command", f"trajectory not sent: {e}"))
+                return self._fault(i, "command", f"trajectory not sent: {e}")
             watch.ids[i] = self.ids[-1]
         self.fw.trajectory_ids = tuple(self.ids)
+        return None
+
+    def _loop(self, watch: _PhaseWatch) -> RunResult:
+        """ARMING -> RUNNING -> DONE (TRANSITIONS), one event per cycle of both arms' new states."""
+        clock, sync, sup = self.ctrl.clock, self.sync, self.sup
+        token = random.randint(1, 2**31 - 1)
+        fault = self._send(watch, token)
+        if fault is not None:
+            return self._stop(fault)
         seen, updates = [0, 0], sync.updates
         while True:
-            updates = sync.wait(updates, dt)
-            now = sync.now()
+            updates = clock.next_cycle(updates)
+            now = clock.now()
             fault = sup.check(now)
             if fault is not None:
                 return self._stop(fault)
             sts = [sync.latest(0), sync.latest(1)]
-            if any(s is None or s.seq <= k for s, k in zip(sts, seen, strict=True)):
+            if sts[0] is None or sts[1] is None or sts[0].seq <= seen[0] or sts[1].seq <= seen[1]:
                 continue
-            c0 = time.perf_counter_ns()
-            seen = [s.seq for s in sts]  # type: ignore[union-attr]
-            tau = sts[0].t_ctrl  # type: ignore[union-attr]
-            if self.t_begin is None:
-                self.t_begin = res.t_ctrl_start = tau
-            start = watch.first[0].get(PHASE_RUNNING)
-            if start is not None:  # the program's first target (t = dt) is in its start cycle's state
-                res.t_ctrl_start, res.t_end = start - dt, max(0.0, tau - start + dt)
+            c0 = clock.stopwatch_ns()
+            seen = [sts[0].seq, sts[1].seq]
+            tau = sts[0].t_ctrl
+            start = self._started(tau, watch)
             event, i = self._event(tau, start)
             if event is not None:
                 self.state = TRANSITIONS[(self.state, event)]
-            if event == "armed":
-                try:
-                    for d in self.drivers:  # back to back: both read it in the same control cycle
-                        d.fire_start(token)
-                except (RtdeError, OSError, DriverError) as e:
-                    return self._stop(self._fault(0, "command", f"start token not sent: {e}"))
-            elif event == "timeout":
-                return self._stop(self._fault(i, "trajectory", f"forwarded trajectory not "
-                                              f"{'armed' if start is None else 'done'} in time"))
-            elif event == "ended":
-                r = self.results[i]
-                return self._stop(self._fault(i, "trajectory", f"forwarded trajectory {self.ids[i]} ended "
-                                              f"{r.name if r is not None else 'with the link'}"))
-            res.cycles += 1
-            res.cost_ns.append(time.perf_counter_ns() - c0)
-            if ctrl.record:
-                p = sync.pair(sync.common_instant() or now)
-                if p is not None:
-                    res.skew.append(p.t_ctrl[0] - p.t_ctrl[1])
-            if ctrl.on_cycle is not None:
-                ctrl.on_cycle(res.cycles, res.t_end)
+            fault = self._act(event, i, start, token)
+            if fault is not None:
+                return self._stop(fault)
+            self._log(c0, now)
             if self.state == "DONE":
-                for b in ctrl.backends:
-                    b.hold()
-                res.t_end = max(res.t_end, self.traj.duration)
-                res.completed = True
-                return res
+                return self._done()
+
+    def _started(self, tau: float, watch: _PhaseWatch) -> float | None:
+        """The run's times from this cycle's controller time ``tau``; the left program's start, if seen."""
+        res, dt = self.res, self.dt
+        if self.t_begin is None:
+            self.t_begin = res.t_ctrl_start = tau
+        start = watch.first[0].get(PHASE_RUNNING)
+        if start is not None:  # the program's first target (t = dt) is in its start cycle's state
+            res.t_ctrl_start, res.t_end = start - dt, max(0.0, tau - start + dt)
+        return start
+
+    def _act(self, event: str | None, i: int, start: float | None, token: int) -> Fault | None:
+        """What an event asks: both armed, the start token to both; the fault that ends the run."""
+        if event == "armed":
+            try:
+                for d in self.drivers:  # back to back: both read it in the same control cycle
+                    d.fire_start(token)
+            except (RtdeError, OSError, DriverError) as e:
+                return self._fault(0, "command", f"start token not sent: {e}")
+        elif event == "timeout":
+            return self._fault(i, "trajectory", f"forwarded trajectory not "
+                               f"{'armed' if start is None else 'done'} in time")
+        elif event == "ended":
+            r = self.results[i]
+            return self._fault(i, "trajectory", f"forwarded trajectory {self.ids[i]} ended "
+                               f"{r.name if r is not None else 'with the link'}")
+        return None
+
+    def _log(self, c0: int, now: float) -> None:
+        ctrl, res, sync = self.ctrl, self.res, self.sync
+        res.cycles += 1
+        res.cost_ns.append(ctrl.clock.stopwatch_ns() - c0)
+        if ctrl.record:
+            p = sync.pair(sync.common_instant() or now)
+            if p is not None:
+                res.skew.append(p.t_ctrl[0] - p.t_ctrl[1])
+        if ctrl.on_cycle is not None:
+            ctrl.on_cycle(res.cycles, res.t_end)
+
+    def _done(self) -> RunResult:
+        for b in self.ctrl.backends:
+            b.hold()
+        self.res.t_end = max(self.res.t_end, self.traj.duration)
+        self.res.completed = True
+        return self.res
 
 
 __all__ = ["Waypoints", "ForwardResult", "plan_points", "robot_targets", "interpolation_error", "run_forward",

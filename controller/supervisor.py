@@ -15,11 +15,13 @@ arms are at rest. On real arms every unlock needs an operator's confirmation (UR
 automatic resets): ``confirm(arm, what)`` is called and must return True; ``auto_unlock``
 (emulated cells only, never the default) skips it.
 
-Lockstep (``pacer``, controller.lockstep): the same recovery on the cell's cycles. Every wait
-steps the cell until its condition holds at a cycle end, timeouts count controller time, every
-request is made while the cell is held: the dashboard unlock is retried every 0.25 s of
-controller time until the lockout is over, the robot program is ended and sent again without
-any wall-clock wait, so a recovery replays cycle for cycle.
+Every wait and timeout goes through the controller's clock (``clock``, controller.clock). On
+the lockstep clock (controller.lockstep) that is the same recovery on the cell's cycles: every
+wait steps the cell until its condition holds at a cycle end, timeouts count controller time,
+every request is made while the cell is held: the dashboard unlock is retried every 0.25 s of
+controller time until the lockout is over, the robot program is ended and sent again and the
+arm powered up by single requests (the own backend's; a blocking driver call would wait on the
+wall clock), so a recovery replays cycle for cycle.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from urhil.controller.clock import ControlClock, Expiry, RealTimeClock
 from urhil.controller.hal.base import (
     EMERGENCY_STOP_BITS,
     PROTECTIVE_STOP_BIT,
@@ -38,7 +41,6 @@ from urhil.controller.hal.base import (
     ArmBackend,
     HalError,
 )
-from urhil.controller.lockstep import Pacer
 from urhil.controller.state import StateSync
 
 log = logging.getLogger(__name__)
@@ -107,7 +109,7 @@ def classify(backend: ArmBackend, sync: StateSync, i: int, stale_after: float, n
 class Supervisor:
     def __init__(self, backends: Sequence[ArmBackend], sync: StateSync, *, stale_after: float | None = None,
                  auto_unlock: bool = False, confirm: Confirm | None = None, emulated: bool = False,
-                 pacer: Pacer | None = None) -> None:
+                 clock: ControlClock | None = None) -> None:
         if auto_unlock and not emulated:
             raise ValueError("auto_unlock is for emulated cells only: real arms need an operator's confirmation")
         self.backends = list(backends)
@@ -116,7 +118,7 @@ class Supervisor:
         self.stale_after = stale_after if stale_after is not None else max(5 * period, STALE_AFTER)
         self.auto_unlock, self.confirm = auto_unlock, confirm
         self.faults: list[Fault] = []
-        self.pacer = pacer
+        self.clock = clock if clock is not None else RealTimeClock(self.backends, sync)
 
     def check(self, now: float) -> Fault | None:
         for i, b in enumerate(self.backends):
@@ -165,18 +167,11 @@ class Supervisor:
             raise RecoveryError(f"{arm}: {what} needs an operator's confirmation")
 
     def _wait(self, pred: Callable[[], bool], timeout: float, what: str) -> None:
-        if self.pacer is not None:
-            self.pacer.until(pred, timeout, what)
-            return
-        end = time.monotonic() + timeout
-        while not pred():
-            if time.monotonic() > end:
-                raise RecoveryError(f"recovery: {what} not within {timeout} s")
-            time.sleep(0.02)
+        self.clock.until(pred, timeout, what)
 
     def recover(self, timeout: float = 60.0) -> None:
         sync = self.sync
-        begun = time.perf_counter()
+        begun = time.perf_counter()  # the states' arrival stamps are wall time (on both clocks)
         for b in self.backends:
             b.hold()
         self._wait(lambda: all(b.state_link for b in self.backends), timeout, "RTDE links up")
@@ -199,8 +194,7 @@ class Supervisor:
             assert st is not None
             if st.safety_mode in (6, 7):
                 self._confirm(b.name, "emergency stop released? power up")
-                self._wait(lambda i=i: (s := sync.latest(i)) is not None and s.safety_mode not in (6, 7),
-                           timeout, f"{b.name} emergency stop released")
+                self._wait(self._released(i), timeout, f"{b.name} emergency stop released")
             st = sync.latest(i)
             assert st is not None
             if st.robot_mode != ROBOT_RUNNING:
@@ -226,8 +220,12 @@ class Supervisor:
             f.cause = f"{seen.kind} ({seen.detail})"
             log.warning("fault on %s: the states now show %s", f.arm, f.cause)
 
+    def _released(self, i: int) -> Callable[[], bool]:
+        """Arm i's emergency stop is released (its states say)."""
+        return lambda: (s := self.sync.latest(i)) is not None and s.safety_mode not in (6, 7)
+
     def _power_up(self, b: ArmBackend, i: int, timeout: float) -> None:
-        if self.pacer is None:
+        if not self.clock.lockstep:
             b.power_up(timeout)
             return
         mode = lambda: (s := self.sync.latest(i)) is not None and s.robot_mode  # noqa: E731
@@ -239,7 +237,7 @@ class Supervisor:
             self._wait(lambda: mode() == ROBOT_RUNNING, timeout, f"{b.name} running")
 
     def _restart_program(self, b: ArmBackend, i: int, timeout: float) -> None:
-        if self.pacer is None:
+        if not self.clock.lockstep:
             b.stop_control()
             b.start_control()
             b.hold()
@@ -256,34 +254,33 @@ class Supervisor:
         b.hold()
 
     def _unlock(self, b: ArmBackend, i: int, timeout: float) -> None:
-        if self.pacer is not None:
-            self._unlock_lockstep(b, i, timeout)
+        clock = self.clock
+        deadline = clock.deadline(timeout)
+        if clock.lockstep:
+            self._unlock_lockstep(b, i, timeout, deadline)
             return
-        end = time.monotonic() + timeout
         while True:
             st = self.sync.latest(i)
             if st is not None and not st.safety_status_bits & PROTECTIVE_STOP_BIT and st.safety_mode != 3:
                 return
-            if time.monotonic() > end:
+            if deadline.passed:
                 raise RecoveryError(f"{b.name}: protective stop not unlocked within {timeout} s")
             try:
                 b.unlock_protective_stop()
-                time.sleep(0.05)
+                clock.advance(0.05, f"{b.name} unlock")
             except HalError:  # still in the 5 s lockout: try again
-                time.sleep(0.25)
+                clock.advance(0.25, f"{b.name} lockout")
 
-    def _unlock_lockstep(self, b: ArmBackend, i: int, timeout: float) -> None:
-        pacer = self.pacer
-        assert pacer is not None
-        limit = pacer.steps + round(timeout / pacer.period)
+    def _unlock_lockstep(self, b: ArmBackend, i: int, timeout: float, deadline: Expiry) -> None:
+        """Lockstep: each request while the cell is held, then one cycle to act on it."""
         stopped = lambda: (s := self.sync.latest(i)) is not None and bool(  # noqa: E731
             s.safety_status_bits & PROTECTIVE_STOP_BIT or s.safety_mode == 3)
         while stopped():
-            if pacer.steps > limit:
+            if deadline.passed:
                 raise RecoveryError(f"{b.name}: protective stop not unlocked within {timeout} s")
             try:
                 b.unlock_protective_stop()  # answered while the cell is held
             except HalError:  # still in the 5 s lockout (controller time): try again
-                pacer.advance(0.25, f"{b.name} lockout")
+                self.clock.advance(0.25, f"{b.name} lockout")
                 continue
-            pacer.step(f"{b.name} unlock")
+            self.clock.step(f"{b.name} unlock")

@@ -92,7 +92,7 @@ def _observe(c: DualArmController, rec: RunRecord) -> None:
             _states.append((st.seq, st.t_ctrl, st.t_host))
             _fwd(st)
 
-        b.set_listener(on_state, c.sync.on_link)  # type: ignore[call-arg]
+        b.set_listener(on_state, c.sync.on_link)
         b.driver.primary.on_message = msgs.append  # type: ignore[attr-defined]
 
 
@@ -167,10 +167,7 @@ def _run_task(sc: Scenario, emu: EmulatorProcess, c: DualArmController, rec: Run
                                   "map_ms_median": float(np.median(st.map_s) * 1e3) if st.map_s else None,
                                   "check_ms_median": float(np.median(st.check_s) * 1e3) if st.check_s else None}
     try:  # trace beyond the end, for the oracles' windows
-        if c.pacer is not None:
-            c.pacer.advance(1.0, "the trace after the task")
-        else:
-            time.sleep(1.0)
+        c.clock.advance(1.0, "the trace after the task")
     except Exception as e:
         log.info("no trace after the task: %s", e)
     try:

@@ -31,6 +31,7 @@ from urhil.controller.hal.base import (
     ArmState,
     Array,
     HalError,
+    LinkCallback,
     LinkStatus,
     StateCallback,
     rate_of,
@@ -39,6 +40,14 @@ from urhil.controller.hal.base import (
 TICK_SOURCE = "urhil-lockstep"  # the emulator's lockstep tick (emulator/services/rtde.py)
 OUTPUTS = ("timestamp", "actual_q", "actual_qd", "target_q", "robot_mode", "safety_mode", "runtime_state",
            "safety_status_bits", "speed_scaling", "target_speed_fraction")
+
+
+def _number(values: dict[str, object], key: str) -> float:
+    """A scalar field of an output package (OUTPUTS: INT32, UINT32 or DOUBLE on the wire)."""
+    v = values[key]
+    if not isinstance(v, int | float):
+        raise HalError(f"RTDE field {key}: a number expected, got {v!r}")
+    return v
 
 
 class OwnBackend:
@@ -62,7 +71,7 @@ class OwnBackend:
         self._latest: ArmState | None = None
         self._arrivals: deque[float] = deque(maxlen=600)
         self._listener: StateCallback | None = None
-        self._link_listener = None
+        self._link_listener: LinkCallback | None = None
         self._ack_lock = threading.Lock()
         self._acked = 0
         self.cycles = 0  # lockstep: cycle ends seen (states and ticks)
@@ -103,7 +112,7 @@ class OwnBackend:
 
     # -- state --------------------------------------------------------------------------------------
 
-    def set_listener(self, fn: StateCallback | None, link: object = None) -> None:
+    def set_listener(self, fn: StateCallback | None, link: LinkCallback | None = None) -> None:
         self._listener = fn
         self._link_listener = link
 
@@ -111,16 +120,16 @@ class OwnBackend:
         if up:
             self.cycle_t = float("-inf")  # a new connection (a restarted arm's clock starts again)
         fn = self._link_listener
-        if callable(fn):
+        if fn is not None:
             fn(self.name, up)
 
     def _on_sample(self, s: Sample) -> None:
         v = s.values
         st = ArmState(self.name, s.seq, s.timestamp or 0.0, s.arrival_ns * 1e-9,
                       np.array(v["actual_q"]), np.array(v["actual_qd"]), np.array(v["target_q"]),
-                      int(v["robot_mode"]), int(v["safety_mode"]), int(v["runtime_state"]),  # type: ignore[call-overload]
-                      int(v["safety_status_bits"]), float(v["speed_scaling"]),  # type: ignore[arg-type]
-                      float(v["target_speed_fraction"]))  # type: ignore[arg-type]
+                      int(_number(v, "robot_mode")), int(_number(v, "safety_mode")), int(_number(v, "runtime_state")),
+                      int(_number(v, "safety_status_bits")), float(_number(v, "speed_scaling")),
+                      float(_number(v, "target_speed_fraction")))
         self._latest = st
         self._arrivals.append(st.t_host)
         fn = self._listener

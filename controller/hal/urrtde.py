@@ -46,6 +46,7 @@ from urhil.controller.hal.base import (
     ArmState,
     Array,
     HalError,
+    LinkCallback,
     LinkStatus,
     StateCallback,
     rate_of,
@@ -83,7 +84,7 @@ class UrRtdeBackend:
         self._latest: ArmState | None = None
         self._arrivals: deque[float] = deque(maxlen=600)
         self._listener: StateCallback | None = None
-        self._link_listener: Any = None
+        self._link_listener: LinkCallback | None = None
         self._seq = 0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -162,11 +163,11 @@ class UrRtdeBackend:
             if c is None or not c.isProgramRunning() or c.drops:
                 if c is not None:
                     c.kill()
-                self.ctrl = ControlProcess(self.host, timeout / 2)
+                self.ctrl = c = ControlProcess(self.host, timeout / 2)
         except RuntimeError as e:
             raise HalError(f"{self.name}: ur_rtde control script did not start: {e}") from e
         end = time.monotonic() + timeout / 2
-        while not self.ctrl.isProgramRunning():
+        while not c.isProgramRunning():
             self._sleep_until(end, "running ur_rtde's control script")
         self._linked = True
 
@@ -187,7 +188,7 @@ class UrRtdeBackend:
 
     # -- state --------------------------------------------------------------------------------------
 
-    def set_listener(self, fn: StateCallback | None, link: object = None) -> None:
+    def set_listener(self, fn: StateCallback | None, link: LinkCallback | None = None) -> None:
         self._listener = fn
         self._link_listener = link
 
@@ -199,7 +200,7 @@ class UrRtdeBackend:
                 connected = r.isConnected()
                 if connected != up:
                     up = connected
-                    if callable(self._link_listener):
+                    if self._link_listener is not None:
                         self._link_listener(self.name, up)
                 if not connected:
                     time.sleep(0.1)

@@ -21,6 +21,7 @@ from urhil.controller.motion.cartesian import (
 from urhil.controller.motion.limits import (
     DEFAULT_QDD_MAX,
     CommandGuard,
+    CycleGuard,
     JointLimits,
     LimitViolation,
     Violation,
@@ -37,6 +38,7 @@ __all__ = [
     "CartesianPath",
     "CartesianPathError",
     "CommandGuard",
+    "CycleGuard",
     "JointLimits",
     "JointTrajectory",
     "LimitViolation",

@@ -175,3 +175,17 @@ class CommandGuard:
             raise LimitViolation(v)
         self._prev = q.copy()
         return q
+
+
+class CycleGuard(CommandGuard):
+    """CommandGuard whose step check spans the cycles since the previous command: a loop that
+    missed a cycle sends a target two cycles on, which the arm reaches at the same speed."""
+
+    def command_after(self, cycles: int, q: Array, qd: Array) -> Array:
+        k = max(1, cycles)
+        self._step_max = self.limits.qd_max * (self.dt * k) * (1.0 + self.step_tol)
+        dt, self.dt = self.dt, self.dt * k
+        try:
+            return self.command(q, qd)
+        finally:
+            self.dt = dt
