@@ -114,7 +114,7 @@ def obstacles_from_dict(d: object, first_host: str) -> ObstacleConfig:
     if not isinstance(use_global, bool):
         raise ConfigError(f"obstacles: global is true or false, got {use_global!r}")
     return ObstacleConfig(host, port, _number(d, "safety", 0.15), _number(d, "resolution", 0.02),
-                          lo3, hi3, _number(d, "held_radius", 0.03, strict=False), use_global,  # type: ignore[arg-type]
+                          lo3, hi3, _number(d, "held_radius", 0.03, strict=False), use_global,
                           _number(d, "wait", 30.0, strict=False), _number(d, "latency", 0.02, strict=False))
 
 
@@ -140,33 +140,22 @@ KEYS = {"model", "backend", "pc_host", "reverse_port", "clock", "emulated", "aut
         "obstacles"}
 
 
-def from_dict(d: dict) -> ControllerConfig:  # noqa: C901 - to split (#11)
-    unknown = set(d) - KEYS
-    if unknown:
-        raise ConfigError(f"unknown keys {sorted(unknown)}; known: {sorted(KEYS)}")
-    model = str(d.get("model", "ur10"))
-    arms_raw = d.get("arms") or [{"name": "left", "host": "127.0.0.2", "base_xyz": [-0.5, 0, 0]},
-                                 {"name": "right", "host": "127.0.0.3", "base_xyz": [0.5, 0, 0]}]
-    if len(arms_raw) != 2:
-        raise ConfigError("the dual-arm controller takes exactly two arms")
-    arms = []
-    for i, a in enumerate(arms_raw):
-        if "host" not in a:
-            raise ConfigError(f"arm {i}: host is required")
-        xyz = tuple(float(v) for v in a.get("base_xyz", (-0.5 + i, 0.0, 0.0)))
-        rpy = tuple(float(v) for v in a.get("base_rpy", (0.0, 0.0, 0.0)))
-        if len(xyz) != 3 or len(rpy) != 3:
-            raise ConfigError(f"arm {i}: base_xyz / base_rpy take 3 numbers")
-        m = str(a.get("model", model))
-        if m not in ("ur10", "ur10e"):
-            raise ConfigError(f"arm {i}: model must be ur10 or ur10e, got {m!r}")
-        arms.append(ArmEntry(str(a.get("name", ("left", "right")[i])), str(a["host"]), m, xyz, rpy))  # type: ignore[arg-type]
-    cfg = ControllerConfig(tuple(arms), str(d.get("backend", "own")), str(d.get("pc_host", "127.0.0.1")),
-                           int(d.get("reverse_port", 50001)), str(d.get("clock", "realtime")),
-                           bool(d.get("emulated", False)), bool(d.get("auto_unlock", False)),
-                           str(d.get("execution", "stream")),
-                           obstacles=obstacles_from_dict(d["obstacles"], arms[0].host) if d.get("obstacles") is not None
-                           else None)
+def _arm_from_dict(i: int, a: dict, model: str) -> ArmEntry:
+    """Arm i of the cell file (``model``: the file's default)."""
+    if "host" not in a:
+        raise ConfigError(f"arm {i}: host is required")
+    xyz = tuple(float(v) for v in a.get("base_xyz", (-0.5 + i, 0.0, 0.0)))
+    rpy = tuple(float(v) for v in a.get("base_rpy", (0.0, 0.0, 0.0)))
+    if len(xyz) != 3 or len(rpy) != 3:
+        raise ConfigError(f"arm {i}: base_xyz / base_rpy take 3 numbers")
+    m = str(a.get("model", model))
+    if m not in ("ur10", "ur10e"):
+        raise ConfigError(f"arm {i}: model must be ur10 or ur10e, got {m!r}")
+    return ArmEntry(str(a.get("name", ("left", "right")[i])), str(a["host"]), m, xyz, rpy)
+
+
+def _check(cfg: ControllerConfig) -> ControllerConfig:
+    """The choices that exclude each other (see the module doc)."""
     if cfg.backend not in ("own", "ur_rtde"):
         raise ConfigError(f"backend must be own or ur_rtde, got {cfg.backend!r}")
     if cfg.clock not in ("realtime", "lockstep"):
@@ -184,6 +173,24 @@ def from_dict(d: dict) -> ControllerConfig:  # noqa: C901 - to split (#11)
     if cfg.auto_unlock and not cfg.emulated:
         raise ConfigError("auto_unlock is for emulated cells only: real arms need an operator's confirmation")
     return cfg
+
+
+def from_dict(d: dict) -> ControllerConfig:
+    unknown = set(d) - KEYS
+    if unknown:
+        raise ConfigError(f"unknown keys {sorted(unknown)}; known: {sorted(KEYS)}")
+    model = str(d.get("model", "ur10"))
+    arms_raw = d.get("arms") or [{"name": "left", "host": "127.0.0.2", "base_xyz": [-0.5, 0, 0]},
+                                 {"name": "right", "host": "127.0.0.3", "base_xyz": [0.5, 0, 0]}]
+    if len(arms_raw) != 2:
+        raise ConfigError("the dual-arm controller takes exactly two arms")
+    arms = [_arm_from_dict(i, a, model) for i, a in enumerate(arms_raw)]
+    return _check(ControllerConfig(tuple(arms), str(d.get("backend", "own")), str(d.get("pc_host", "127.0.0.1")),
+                                   int(d.get("reverse_port", 50001)), str(d.get("clock", "realtime")),
+                                   bool(d.get("emulated", False)), bool(d.get("auto_unlock", False)),
+                                   str(d.get("execution", "stream")),
+                                   obstacles=obstacles_from_dict(d["obstacles"], arms[0].host)
+                                   if d.get("obstacles") is not None else None))
 
 
 def load(path: str) -> ControllerConfig:

@@ -205,7 +205,27 @@ class RtdeConnection:
 
     # -- handshake (lock-step) --------------------------------------------------------------------------
 
-    def _handshake(self) -> None:  # noqa: C901 - to split (#11)
+    def _handshake(self) -> None:
+        """Open the socket, then V (protocol), v (version), O (outputs), I (inputs), S (start)."""
+        sock = self._open()
+        self._sock, self._session, self._pending = sock, RtdeClientSession(), []
+        try:
+            self._negotiate()
+            self._setup_outputs()
+            self._setup_inputs()
+            if not self._ask(self._session.start(), StartReply).accepted:
+                raise RtdeError("RTDE start refused")
+        except BaseException:
+            close_quietly(sock)
+            self._sock = None
+            raise
+        self._last_stamp = None
+        self._connected.set()
+        if self.on_connection:
+            self.on_connection(True)
+
+    def _open(self) -> socket.socket:
+        """The TCP connection, with kernel receive timestamps where the OS has them."""
         sock = open_tcp(self.host, self.port, self.timeout)
         sock.settimeout(self.timeout)
         self._stamping = False
@@ -216,47 +236,44 @@ class RtdeConnection:
                 self._rt_next = 0
             except OSError as e:
                 log.info("RTDE %s: no kernel receive timestamps (%s)", self.host, e)
-        self._sock, self._session, self._pending = sock, RtdeClientSession(), []
+        return sock
+
+    def _negotiate(self) -> None:
+        """Protocol 2 if asked for and accepted (else 1), the controller version, the output rate."""
         s = self._session
-        try:
-            if self.requested_protocol >= 2:
-                reply = self._ask(s.request_protocol_version(2), ProtocolVersionReply)
-                if not reply.accepted:  # fall back to protocol 1 (nothing to negotiate)
-                    log.info("RTDE %s refused protocol 2; using protocol 1", self.host)
-            self.protocol = s.protocol
-            version = self._ask(s.request_controller_version(), ControllerVersion)
-            self.version = version
-            top = max_frequency(version)
-            self.frequency = self.requested_frequency or top / self.divisor
-            freq = self.frequency if self.protocol >= 2 else None
-            out = self._ask(s.setup_outputs(self.outputs, freq), SetupReply)
-            if missing := out.fields_with(NOT_FOUND):
+        if self.requested_protocol >= 2:
+            reply = self._ask(s.request_protocol_version(2), ProtocolVersionReply)
+            if not reply.accepted:  # fall back to protocol 1 (nothing to negotiate)
+                log.info("RTDE %s refused protocol 2; using protocol 1", self.host)
+        self.protocol = s.protocol
+        self.version = self._ask(s.request_controller_version(), ControllerVersion)
+        self.frequency = self.requested_frequency or max_frequency(self.version) / self.divisor
+
+    def _setup_outputs(self) -> None:
+        s = self._session
+        assert self.version is not None
+        freq = self.frequency if self.protocol >= 2 else None
+        out = self._ask(s.setup_outputs(self.outputs, freq), SetupReply)
+        if missing := out.fields_with(NOT_FOUND):
+            raise RtdeNotFound(missing)
+        if not out.ok:
+            raise RtdeError(f"output setup refused: {out.types}")
+        self.output_types = dict(zip(out.names, out.types, strict=True))
+        if self.protocol < 2:  # protocol 1 cannot ask for a rate: the controller sends at its maximum
+            self.frequency = max_frequency(self.version)
+
+    def _setup_inputs(self) -> None:
+        s = self._session
+        self.input_recipes = []
+        for names in self.input_fields:
+            rep = self._ask(s.setup_inputs(names), SetupReply)
+            if missing := rep.fields_with(NOT_FOUND):
                 raise RtdeNotFound(missing)
-            if not out.ok:
-                raise RtdeError(f"output setup refused: {out.types}")
-            self.output_types = dict(zip(out.names, out.types, strict=True))
-            if self.protocol < 2:
-                self.frequency = top
-            self.input_recipes = []
-            for names in self.input_fields:
-                rep = self._ask(s.setup_inputs(names), SetupReply)
-                if missing := rep.fields_with(NOT_FOUND):
-                    raise RtdeNotFound(missing)
-                if used := rep.fields_with(IN_USE):
-                    raise RtdeInUse(used)
-                if not rep.ok or rep.recipe_id == 0:
-                    raise RtdeError(f"input setup refused: {rep.types}")
-                self.input_recipes.append(s.inputs[rep.recipe_id])
-            if not self._ask(s.start(), StartReply).accepted:
-                raise RtdeError("RTDE start refused")
-        except BaseException:
-            close_quietly(sock)
-            self._sock = None
-            raise
-        self._last_stamp = None
-        self._connected.set()
-        if self.on_connection:
-            self.on_connection(True)
+            if used := rep.fields_with(IN_USE):
+                raise RtdeInUse(used)
+            if not rep.ok or rep.recipe_id == 0:
+                raise RtdeError(f"input setup refused: {rep.types}")
+            self.input_recipes.append(s.inputs[rep.recipe_id])
 
     def _ask(self, request: bytes, want: type[_E]) -> _E:
         assert self._sock is not None

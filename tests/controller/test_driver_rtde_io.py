@@ -7,6 +7,7 @@ import socket
 import struct
 import threading
 import time
+from dataclasses import dataclass, field
 
 import pytest
 from urhil.controller.driver.rtde import RtdeConnection, RtdeInUse, RtdeNotFound
@@ -50,8 +51,10 @@ class FakeController(threading.Thread):
                     pass
         self.ls.close()
 
-    def serve(self, conn: socket.socket) -> None:  # noqa: C901 - to split (#11)
-        proto, out_names, buf, streaming, sent = 1, [], b"", False, 0
+    def serve(self, conn: socket.socket) -> None:
+        """One connection: answer every whole request, stream a package per 4 ms slice once started."""
+        sess = _Session()
+        buf = b""
         conn.settimeout(0.004)
         while not self.stop.is_set():
             try:
@@ -64,52 +67,73 @@ class FakeController(threading.Thread):
             while len(buf) >= 3 and len(buf) >= struct.unpack(">H", buf[:2])[0]:
                 size, t = struct.unpack(">HB", buf[:3])
                 body, buf = buf[3:size], buf[size:]
-                t = chr(t)
-                if t == "V":
-                    want = struct.unpack(">H", body)[0]
-                    ok = not (want == 2 and self.refuse_v2)
-                    proto = want if ok else 1
-                    conn.sendall(pkg("V", bytes([ok])))
-                elif t == "v":
-                    conn.sendall(pkg("v", struct.pack(">IIII", self.major, 15, 8, 1)))
-                elif t == "O":
-                    if proto == 2:
-                        self.frequencies.append(struct.unpack(">d", body[:8])[0])
-                        body = body[8:]
-                    else:
-                        self.frequencies.append(None)
-                    out_names = [n for n in body.decode().split(",") if n]
-                    types = ",".join(TYPES[n][0] if n in TYPES else "NOT_FOUND" for n in out_names)
-                    conn.sendall(pkg("O", (b"\x01" if proto == 2 else b"") + types.encode()))
-                    self.protocols.append(proto)
-                elif t == "I":
-                    names = [n for n in body.decode().split(",") if n]
-                    types = ",".join("IN_USE" if n in self.in_use else TYPES[n][0] if n in TYPES else "NOT_FOUND"
-                                     for n in names)
-                    rid = 0 if "IN_USE" in types or "NOT_FOUND" in types else 1
-                    conn.sendall(pkg("I", bytes([rid]) + types.encode()))
-                elif t == "S":
-                    conn.sendall(pkg("S", b"\x01"))
-                    streaming = True
-                elif t == "P":
-                    conn.sendall(pkg("P", b"\x01"))
-                    streaming = False
-                elif t == "U":
-                    self.inputs.append(body)
-            if streaming:
-                self.t += 0.008
-                vals = b"".join(struct.pack(">" + TYPES[n][1], *([self.t] * 6 if n == "actual_q" else
-                                                                  [7] if TYPES[n][1] == "i" else [self.t]))
-                                for n in out_names)
-                conn.sendall(pkg("U", (b"\x01" if proto == 2 else b"") + vals))
-                sent += 1
-                if sent == 5:
-                    text = b"hello from the fake"
-                    conn.sendall(pkg("M", bytes([3]) + text) if proto == 1 else
-                                 pkg("M", bytes([len(text)]) + text + b"\x04fake\x03"))
-                if self.drop_after and sent >= self.drop_after:
-                    self.drop_after = 0
-                    return
+                reply = self.answer(sess, chr(t), body)
+                if reply:
+                    conn.sendall(reply)
+            if sess.streaming and self.stream(conn, sess):
+                return
+
+    def answer(self, sess: _Session, t: str, body: bytes) -> bytes:
+        """The reply to one request (b"": none)."""
+        if t == "V":
+            want = struct.unpack(">H", body)[0]
+            ok = not (want == 2 and self.refuse_v2)
+            sess.proto = want if ok else 1
+            return pkg("V", bytes([ok]))
+        if t == "v":
+            return pkg("v", struct.pack(">IIII", self.major, 15, 8, 1))
+        if t == "O":
+            return self.setup_outputs(sess, body)
+        if t == "I":
+            names = [n for n in body.decode().split(",") if n]
+            types = ",".join("IN_USE" if n in self.in_use else TYPES[n][0] if n in TYPES else "NOT_FOUND"
+                             for n in names)
+            rid = 0 if "IN_USE" in types or "NOT_FOUND" in types else 1
+            return pkg("I", bytes([rid]) + types.encode())
+        if t in "SP":
+            sess.streaming = t == "S"
+            return pkg(t, b"\x01")
+        if t == "U":
+            self.inputs.append(body)
+        return b""
+
+    def setup_outputs(self, sess: _Session, body: bytes) -> bytes:
+        if sess.proto == 2:
+            self.frequencies.append(struct.unpack(">d", body[:8])[0])
+            body = body[8:]
+        else:
+            self.frequencies.append(None)
+        sess.out_names = [n for n in body.decode().split(",") if n]
+        types = ",".join(TYPES[n][0] if n in TYPES else "NOT_FOUND" for n in sess.out_names)
+        self.protocols.append(sess.proto)
+        return pkg("O", (b"\x01" if sess.proto == 2 else b"") + types.encode())
+
+    def stream(self, conn: socket.socket, sess: _Session) -> bool:
+        """One data package (the fifth followed by a text message); True: drop the connection now."""
+        self.t += 0.008
+        vals = b"".join(struct.pack(">" + TYPES[n][1], *([self.t] * 6 if n == "actual_q" else
+                                                          [7] if TYPES[n][1] == "i" else [self.t]))
+                        for n in sess.out_names)
+        conn.sendall(pkg("U", (b"\x01" if sess.proto == 2 else b"") + vals))
+        sess.sent += 1
+        if sess.sent == 5:
+            text = b"hello from the fake"
+            conn.sendall(pkg("M", bytes([3]) + text) if sess.proto == 1 else
+                         pkg("M", bytes([len(text)]) + text + b"\x04fake\x03"))
+        if self.drop_after and sess.sent >= self.drop_after:
+            self.drop_after = 0
+            return True
+        return False
+
+
+@dataclass
+class _Session:
+    """What the fake keeps per connection."""
+
+    proto: int = 1
+    out_names: list[str] = field(default_factory=list)
+    streaming: bool = False
+    sent: int = 0
 
 
 @pytest.fixture
