@@ -184,13 +184,15 @@ class ReverseServer:
             except (OSError, ValueError):
                 break
 
-    def _handle(self, ready) -> None:
+    def _handle(self, ready: list[tuple[selectors.SelectorKey, int]]) -> None:
         for key, _ in ready:
             kind, ch = key.data
+            sock = key.fileobj
+            assert isinstance(sock, socket.socket), "only sockets are registered"
             if kind == "listen":
-                self._accept(ch, key.fileobj)  # type: ignore[arg-type]
+                self._accept(ch, sock)
             else:
-                self._read(key.fileobj)  # type: ignore[arg-type]
+                self._read(sock)
 
     def settle(self) -> None:
         """Handle everything the kernel holds now (connects, data, closes), in this thread."""

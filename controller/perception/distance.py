@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import coal
 import numpy as np
 from numpy.typing import NDArray
-from urhil.controller.perception.geometry import ArmGeometry
+from urhil.controller.perception.geometry import ArmGeometry, Index
 from urhil.controller.perception.occupancy import MapSnapshot
 
 Array = NDArray[np.float64]
@@ -77,7 +77,7 @@ class DistanceQuery:
                                                                                        coal.Transform3s())
         return self._tree_obj
 
-    def _placed(self, segments: Array, which: Sequence[int] | Array | None = None) -> list[tuple[int, coal.CollisionObject]]:
+    def _placed(self, segments: Array, which: Sequence[int] | Index | None = None) -> list[tuple[int, coal.CollisionObject]]:
         idx = np.arange(len(segments)) if which is None else np.asarray(which, dtype=int)
         if len(idx) == 0:
             return []
@@ -94,7 +94,7 @@ class DistanceQuery:
             out.append((i, o))
         return out
 
-    def _near(self, snapshot: MapSnapshot, segments: Array, margin: float) -> Array:
+    def _near(self, snapshot: MapSnapshot, segments: Array, margin: float) -> Index:
         """Indices of the capsules whose bounding box comes within `margin` of the map's: the
         broad phase (most links are far from every obstacle)."""
         lo, hi = snapshot.bounds
@@ -104,7 +104,7 @@ class DistanceQuery:
         return np.flatnonzero(np.all((c_lo <= hi) & (c_hi >= lo), axis=1))
 
     def per_capsule(self, snapshot: MapSnapshot, q_all: Sequence[float] | Array,
-                    which: Sequence[int] | Array | None = None) -> Array:
+                    which: Sequence[int] | Index | None = None) -> Array:
         """(K,): each capsule's distance to the map (inf for an empty map, and for the capsules
         not in `which` when it is given)."""
         out = np.full(len(self.geometry), np.inf)
@@ -113,7 +113,7 @@ class DistanceQuery:
         return out
 
     def _each(self, snapshot: MapSnapshot, q_all: Sequence[float] | Array,
-              which: Sequence[int] | Array | None = None) -> list[Clearance]:
+              which: Sequence[int] | Index | None = None) -> list[Clearance]:
         tree = self._map_obj(snapshot)
         if tree is None:
             return [_NONE]

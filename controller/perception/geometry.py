@@ -27,11 +27,12 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
-from urhil.controller.kinematics import CellKinematics
+from urhil.controller.kinematics import CellKinematics, Tcp
 from urhil.models.mjcf import collision_capsules  # the physics' capsule figures (one source of truth)
 from urhil.models.params import get_params
 
 Array = NDArray[np.float64]
+Index = NDArray[np.intp]  # indices into capsules, voxels, pairs
 
 BASE_RADIUS = 0.09  # models.mjcf base_geom radius
 BASE_HEIGHT_SHARE = 0.8  # base_geom spans 0 .. 0.8 d1 above the base_link (mjcf: 2 x 0.4 d1)
@@ -62,7 +63,7 @@ class ArmGeometry:
     """Every capsule of the cell's arms; place(q_all) -> world segments (K, 2, 3), radii (K,)."""
 
     def __init__(self, kin: CellKinematics, held: HeldObject | None = None,
-                 tcps: Sequence[object] = (None, None)) -> None:
+                 tcps: Sequence[Tcp] = (None, None)) -> None:
         self.kin = kin
         self.held = held
         self.tcps = tuple(tcps)
@@ -101,7 +102,7 @@ class ArmGeometry:
         return len(self.labels)
 
     @staticmethod
-    def _collision_pairs(kin: CellKinematics, caps: list[Capsule]) -> Array:
+    def _collision_pairs(kin: CellKinematics, caps: list[Capsule]) -> Index:
         """(P, 2) capsule indices the physics collides: see the module docstring."""
         link = []  # chain index per capsule: base -1, shoulder 0 ... wrist 3 5
         for c in caps:
@@ -116,7 +117,7 @@ class ArmGeometry:
                     out.append((i, j))
                 elif abs(link[i] - link[j]) >= 2 and {link[i], link[j]} != {-1, 1}:
                     out.append((i, j))
-        return np.array(out, dtype=int).reshape(-1, 2)
+        return np.array(out, dtype=np.intp).reshape(-1, 2)
 
     def self_clearance(self, seg: Array) -> float:
         """Smallest surface distance between colliding capsule pairs of placed segments (m)."""

@@ -34,7 +34,7 @@ from functools import cached_property
 import coal
 import numpy as np
 from numpy.typing import NDArray
-from urhil.controller.perception.geometry import ArmGeometry, point_segment_distance2
+from urhil.controller.perception.geometry import ArmGeometry, Index, point_segment_distance2
 
 Array = NDArray[np.float64]
 
@@ -108,7 +108,7 @@ class SelfFilter:
         self.geometry = geometry
         self.margin = margin
 
-    def keep(self, centres: Array, q_all: Array) -> Array:
+    def keep(self, centres: Array, q_all: Array) -> NDArray[np.bool_]:
         """Boolean mask of the centres (M, 3) outside every capsule + margin."""
         if len(centres) == 0:
             return np.ones(0, dtype=bool)
@@ -122,7 +122,7 @@ class SelfFilter:
 @dataclass
 class _Cloud:
     t: float
-    keys: Array  # flat voxel indices in the region grid, after the self-filter
+    keys: Index  # flat voxel indices in the region grid, after the self-filter
 
 
 QAt = Callable[[float], "Array | None"]  # controller time -> the 12 joints then (None: unknown)
@@ -146,7 +146,7 @@ class OccupancyMap:
             raise ValueError("empty region of interest")
         self._clouds: deque[_Cloud] = deque()
 
-    def voxelise(self, points: Array) -> tuple[Array, int]:
+    def voxelise(self, points: Array) -> tuple[Index, int]:
         """(flat voxel indices with >= min_points points, points inside region and above floor)."""
         p = np.asarray(points, dtype=np.float64)
         if p.ndim != 2 or p.shape[1] != 3:
@@ -160,7 +160,7 @@ class OccupancyMap:
         counts = np.bincount(flat, minlength=int(np.prod(self._n)))
         return np.flatnonzero(counts >= self.min_points), len(p)
 
-    def centres_of(self, keys: Array) -> Array:
+    def centres_of(self, keys: Index) -> Array:
         n1, n2 = int(self._n[1]), int(self._n[2])
         ijk = np.stack([keys // (n1 * n2), (keys // n2) % n1, keys % n2], axis=1) + self._i0
         return (ijk + 0.5) * self.resolution

@@ -154,7 +154,7 @@ def _nothing() -> None:
 
 def sample_many(traj: Trajectory, ts: Array) -> tuple[Array, Array, Array]:
     if hasattr(traj, "sample_many"):
-        return traj.sample_many(ts)  # type: ignore[no-any-return]
+        return traj.sample_many(ts)
     got = [traj.sample(float(t)) for t in ts]
     return tuple(np.array([g[i] for g in got]) for i in range(3))  # type: ignore[return-value]
 

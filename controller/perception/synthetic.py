@@ -28,7 +28,7 @@ class Box:
     @classmethod
     def around(cls, centre: Sequence[float], half: Sequence[float]) -> Box:
         c, h = np.asarray(centre, dtype=float), np.asarray(half, dtype=float)
-        return cls(tuple(c - h), tuple(c + h))  # type: ignore[arg-type]
+        return cls(tuple(c - h), tuple(c + h))
 
 
 def cell_surfaces(cell: CellDescription) -> list[Box]:
