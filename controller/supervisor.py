@@ -139,7 +139,7 @@ class Supervisor:
                 continue
             b.hold()
             if b.name != fault.arm and not fault.stopped_at:
-                fault.stopped_at = self.sync.now()
+                fault.stopped_at = self.clock.now()
         # Other arms' states of a later control cycle than the news that came in before the stop.
         k = self.sync.index[fault.arm]
         shown = self.sync.clocks[k].to_host(fault.news_tctrl) if fault.news_seq else fault.news_at
@@ -175,7 +175,7 @@ class Supervisor:
         for b in self.backends:
             b.hold()
         self._wait(lambda: all(b.state_link for b in self.backends), timeout, "RTDE links up")
-        self._wait(lambda: all(sync.age(i, sync.now()) < self.stale_after for i in range(len(self.backends))),
+        self._wait(lambda: all(sync.age(i, self.clock.now()) < self.stale_after for i in range(len(self.backends))),
                    timeout, "fresh states")
         # Decide on states that postdate the fault: news on one channel can outrun the state that
         # explains it (an emergency stop ends the program, whose socket closes before that cycle's
@@ -183,7 +183,7 @@ class Supervisor:
         self._wait(lambda: all(len(h := sync.history(i)) >= SETTLE_STATES
                                and h[-SETTLE_STATES].t_host > begun for i in range(len(self.backends))),
                    timeout, "states newer than the fault")
-        self._explain(sync.now())
+        self._explain(self.clock.now())
         for i, b in enumerate(self.backends):
             st = sync.latest(i)
             assert st is not None

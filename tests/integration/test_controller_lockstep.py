@@ -44,6 +44,7 @@ def _lockstep_run(start_emulator, model: str):
         res = c.carry([task.goal], rel=task.rel)
         assert r.completed and res.completed
         t0, t1 = r.t_ctrl_start, res.runs[-1].t_ctrl_start + res.runs[-1].t_end
+        c.clock.step("the last command's cycle")  # the cell has run cycle t1 before its trace is read
         trace = {a: np.array([[t, *q] for t, q in emu.control.trace(a, t0) if t <= t1]) for a in ("left", "right")}
         all_within_limits(c)
         return trace, np.array([cm.q for cm in c.commands])
