@@ -225,7 +225,7 @@ class DualArmController:
                 raise HalError(OBSTACLES_FORWARD)
             from urhil.controller.forward import run_forward
 
-            return run_forward(self, traj)  # type: ignore[arg-type]
+            return run_forward(self, traj)
         try:
             return StreamRun(self, traj, rel, self._obstacle_hooks(rel)).run()
         finally:

@@ -83,7 +83,8 @@ class Follower:
 
     def __init__(self, ctrl: FollowController, fault: Fault, guards: Sequence[CycleGuard], rel: Array,
                  seen: list[int], t_last: float) -> None:
-        self.ctrl, self.fault = ctrl, fault
+        assert ctrl.supervisor is not None, "connect() first"
+        self.ctrl, self.fault, self.sup = ctrl, fault, ctrl.supervisor
         self.a = ctrl.names.index(fault.arm)  # the stopped arm
         self.h = 1 - self.a  # the follower
         self.guard = guards[self.h]
@@ -103,7 +104,7 @@ class Follower:
         end_reason = self._follow()
         ctrl.backends[self.h].hold()
         if not self.reacted:
-            ctrl.supervisor.stop_all(fault)  # type: ignore[union-attr]
+            self.sup.stop_all(fault)
         fault.reaction = f"{self.arm_h} followed it to rest ({end_reason})"
         log.warning("%s followed %s's protective stop: %s", self.arm_h, fault.arm, end_reason)
         return fault
@@ -196,14 +197,11 @@ class Follower:
             ctrl.commands.append(Command(self.h, self.t_last + self.n * self.dt, qh, qd))
         if not self.reacted:
             self.reacted = ctrl.clock.now()
-            ctrl.supervisor.stop_all(self.fault, keep=(self.arm_h,),  # type: ignore[union-attr]
-                                     reacted_at=self.reacted)
+            self.sup.stop_all(self.fault, keep=(self.arm_h,), reacted_at=self.reacted)
 
     def _watch(self) -> str | None:
         """After the cycle: a fault of the follower, or the stopped arm's states gone stale."""
-        ctrl = self.ctrl
-        sup, sync = ctrl.supervisor, ctrl.sync
-        assert sup is not None
+        ctrl, sup, sync = self.ctrl, self.sup, self.ctrl.sync
         if (f := classify(ctrl.backends[self.h], sync, self.h, sup.stale_after, ctrl.clock.now())) is not None:
             return f"{f.kind} on {self.arm_h}"
         if sync.age(self.a, ctrl.clock.now()) > sup.stale_after:

@@ -39,7 +39,7 @@ from urhil.controller.clock import Deadline
 from urhil.controller.driver import ArmDriver, DriverError, ReverseError, RtdeError, Sample, TrajectoryResult
 from urhil.controller.driver.arm import PHASE_ARMED, PHASE_DONE, PHASE_RUNNING
 from urhil.controller.hal.base import HalError
-from urhil.controller.motion import JointLimits, JointTrajectory, LimitViolation, check_trajectory
+from urhil.controller.motion import JointLimits, JointTrajectory, LimitViolation, Trajectory, check_trajectory
 from urhil.controller.results import Command, RunResult
 from urhil.controller.supervisor import Fault
 
@@ -244,7 +244,7 @@ def drivers_of(ctrl: Controller) -> list[ArmDriver]:
     return out
 
 
-def run_forward(ctrl: Controller, traj: JointTrajectory) -> RunResult:
+def run_forward(ctrl: Controller, traj: Trajectory) -> RunResult:
     """Forward ``traj`` (12 joints) to both arms, start them together, supervise until done."""
     if not isinstance(traj, JointTrajectory):
         raise HalError(f"execution forward takes a JointTrajectory, not {type(traj).__name__}")
