@@ -13,6 +13,7 @@ import time
 from dataclasses import dataclass, field
 
 from urhil.emulator.control_client import ControlClient
+from urhil.models.ports import PORTS
 
 
 class SubnetLease:
@@ -37,8 +38,26 @@ class SubnetLease:
             except OSError:
                 s.close()
                 continue
+            if not cls._unused(n):
+                s.close()
+                continue
             return cls(n, s)
         raise RuntimeError("no free loopback subnet for an emulated cell")
+
+    @staticmethod
+    def _unused(n: int) -> bool:
+        """Nothing listens on the RTDE port of the addresses cells and proxies take in 127.0.N.0/24.
+        An emulator whose starter was killed outlives its lease (the kernel released the lock
+        with the starter) and still holds them."""
+        for last in (2, 3, 5, 9):
+            probe = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            try:
+                probe.bind((f"127.0.{n}.{last}", PORTS["rtde"]))
+            except OSError:
+                return False
+            finally:
+                probe.close()
+        return True
 
     def host(self, last: int) -> str:
         return f"127.0.{self.n}.{last}"
