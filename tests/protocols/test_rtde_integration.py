@@ -1,7 +1,8 @@
 """End to end: SDU ur_rtde 1.6.5 against RTDEServerSession behind a throwaway loopback server.
 
-The server (selectors, one thread) listens on 127.0.0.9 (ur_rtde cannot choose ports, only the
-host). ur_rtde's bindings hold the GIL while they block, so each client runs in a subprocess.
+The server (selectors, one thread) listens on an address of a leased loopback /24 (ur_rtde
+cannot choose ports, only the host). ur_rtde's bindings hold the GIL while they block, so each
+client runs in a subprocess.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import pytest
 from urhil.emulator.arm.enums import RuntimeState
 from urhil.emulator.arm.rtde_inputs import apply_inputs
 from urhil.emulator.arm.status import ArmStatus
+from urhil.emulator.process import SubnetLease
 from urhil.emulator.protocols.rtde import InputClaims, InputsReceived, RTDEServerSession
 from urhil.emulator.protocols.rtde_fields import RTDEFieldCatalogue
 from urhil.emulator.version import CB3_DEFAULT, E_SERIES_DEFAULT, SoftwareVersion
@@ -28,7 +30,10 @@ from tests.integration.wait import until
 
 pytestmark = pytest.mark.integration
 
-HOST = "127.0.0.9"
+# A loopback /24 of this process's own, held while it lives (two suites at once never share the
+# fixed UR ports; a fixed 127.0.0.9 made the second one skip).
+_LEASE = SubnetLease.acquire()
+HOST = _LEASE.host(9)
 T0 = 100.0  # controller uptime at tick 0
 
 
