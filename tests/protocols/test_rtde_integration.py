@@ -152,7 +152,10 @@ import json, time, rtde_receive
 r = rtde_receive.RTDEReceiveInterface({HOST!r}, 500.0)
 samples, end = [], time.monotonic() + 60
 while (len(samples) < 40 or samples[-1][0] - samples[0][0] <= 0.1) and time.monotonic() < end:
-    samples.append((r.getTimestamp(), r.getActualQ()))  # until 0.1 s of ticks went by, however slowly
+    # Two getters are two reads of the newest package: keep a pair only if none arrived between.
+    t0, q, t1 = r.getTimestamp(), r.getActualQ(), r.getTimestamp()
+    if t0 == t1:
+        samples.append((t0, q))  # until 0.1 s of ticks went by, however slowly
     time.sleep(0.005)
 r.disconnect()
 print(json.dumps({{"samples": samples}}))
