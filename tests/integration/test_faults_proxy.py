@@ -6,6 +6,7 @@ import os
 import re
 import subprocess
 import sys
+import threading
 
 import numpy as np
 import pytest
@@ -34,6 +35,9 @@ def proxy_process():
             if line.strip() == "ready":
                 break
         assert url, "proxy did not start"
+        # Read on what it says: a pipe nobody reads fills up, and a proxy blocked writing its log
+        # neither relays nor stops (SIGTERM then waits for ever).
+        threading.Thread(target=p.stdout.read, daemon=True).start()  # type: ignore[union-attr]
         return ControlClient(url)
 
     yield _start

@@ -13,6 +13,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -100,6 +101,9 @@ class UrCell:
         if url is None:
             proc.kill()
             raise RuntimeError(f"fault proxy for {arm} did not start:\n" + "".join(said))
+        # Read on what it says: a pipe nobody reads fills up, and a proxy blocked writing its log
+        # neither relays nor stops.
+        threading.Thread(target=proc.stdout.read, daemon=True).start()
         client = ControlClient(url)
         self._proxies[arm] = (proc, client)
         a.upstream, a.host = a.host, listen
