@@ -206,7 +206,8 @@ class _Relay:
                 n = side.sock.send(side.out)
             except (BlockingIOError, InterruptedError):
                 return
-            except OSError:
+            except OSError:  # the peer is gone: what it was owed cannot go out (close() would retry it)
+                side.out.clear()
                 self.close()
                 return
             if side is self.arm and n:

@@ -11,6 +11,7 @@ from urhil.emulator.cell import Cell
 from urhil.emulator.faults.proxy import FaultProxy, ScriptRewriter
 
 from tests.faults.wire import fresh_host
+from tests.integration.raw_wire import RawRTDE
 from tests.integration.rtde_probe import RTDEProbe
 from tests.integration.wait import until
 
@@ -183,3 +184,26 @@ def test_capture_shows_the_arm_side_of_a_faulty_link(setup, tmp_path):
     streams = [c for c in r.connections if c["channel"].startswith("socket:") or c["server"].endswith(f":{port}")]
     assert streams, r.connections
     assert sum(c["bytes_up"] + c["bytes_down"] for c in streams) == len(got) == 96
+
+
+@pytest.mark.parametrize("how", ["fin", "rst"])
+def test_a_client_gone_while_its_data_is_queued_leaves_the_proxy_serving(setup, how):
+    """A PC that stopped reading, then closes while the proxy still has its stream queued: the
+    proxy's writes into the closed connection fail; it closes that relay and serves on."""
+    _, proxy = setup
+    p = RawRTDE(proxy.listen_host, rcvbuf=4096)
+    p.use_protocol_2()
+    assert p.setup_outputs(",".join(["actual_q", "target_q", "actual_qd", "target_qd"] * 4), 500.0)[0] == ord("O")
+    p.send(b"S")  # and never read: the proxy queues what the socket does not take
+    until(lambda: any(r.pc.out for r in list(proxy.relays) if r.channel == "rtde"), 60, "output queued")
+    if how == "rst":
+        p.sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+    p.close()
+    until(lambda: not [r for r in list(proxy.relays) if r.channel == "rtde"], 60, "the relay closed")
+    q = RTDEProbe(proxy.listen_host)
+    q.setup(["timestamp"], 500.0)
+    q.start()
+    ts = [q.next_data()[1] for _ in range(10)]
+    assert [round((b - a) / 0.002) for a, b in zip(ts, ts[1:], strict=False)] == [1] * 9
+    assert proxy._thread is not None and proxy._thread.is_alive()
+    q.close()
