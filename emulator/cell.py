@@ -32,7 +32,6 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-import numpy as np
 from urhil.emulator.arm.arm import EmulatedArm
 from urhil.emulator.arm.script_host import install_interpreter
 from urhil.emulator.capture.cell_capture import CellCapture
@@ -368,26 +367,8 @@ class Cell:
     def restart_arm(self, name: str, uptime_s: float = BOOT_UPTIME_S) -> None:
         """A controller restart: the arm is as freshly booted, its controller time restarts at
         ``uptime_s``. Its connections and listeners are the fault layer's business."""
-        from urhil.emulator.arm import motion
-        from urhil.emulator.arm.enums import RobotMode as _RobotMode
-        from urhil.emulator.arm.modes import ModeMachine
-        from urhil.emulator.arm.program import ProgramSlot
-        from urhil.emulator.arm.status import ZERO6, IOState, Registers
-
         arm = self.arms[name]
-        arm.slot.stop()
-        arm.slot = ProgramSlot(engine=arm.slot.engine)
-        arm.modes = ModeMachine(power_on_delay=arm.config.power_on_delay,
-                                brake_release_delay=arm.config.brake_release_delay)
-        if arm.config.boot == "running":
-            arm.modes.robot_mode = _RobotMode.RUNNING
-        q = self.physics.q(name)
-        arm.set_generator(motion.Hold(q))
-        arm.ref = motion.Reference(q.copy(), np.zeros(6), np.zeros(6))
-        s = arm.status
-        s.registers, s.io = Registers(), IOState()
-        s.speed_slider, s.loaded_program, s.external_force_torque = 1.0, None, ZERO6
-        arm.outbox.clear()
+        arm.restart()
         tick = self.cycle_index // self._every[name]
         self.boot_ticks[name] = int(round(uptime_s * 1e9 / arm.config.step_ns)) - tick
 

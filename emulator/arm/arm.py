@@ -30,7 +30,7 @@ from urhil.emulator.arm.messages import (
 )
 from urhil.emulator.arm.modes import ErrorCode, Event, ModeMachine, Notice, Refused, SafetyChanged
 from urhil.emulator.arm.program import Program, ProgramSlot
-from urhil.emulator.arm.status import ArmStatus
+from urhil.emulator.arm.status import ZERO6, ArmStatus, IOState, Registers
 from urhil.emulator.version import SoftwareVersion
 from urhil.models.kinematics import matrix_to_pose
 
@@ -70,8 +70,8 @@ class EmulatedArm:
         self.status = ArmStatus(name=config.name, version=config.version,
                                 robot_type=params.robot_type, serial_number=config.serial_number,
                                 step_time=self.step_time)
-        self.modes = ModeMachine(power_on_delay=config.power_on_delay,
-                                 brake_release_delay=config.brake_release_delay)
+        self._modes = ModeMachine(power_on_delay=config.power_on_delay,
+                                  brake_release_delay=config.brake_release_delay)
         self.slot = ProgramSlot()
         self.outbox: list[Stamped] = []
         self.script_host = None  # set by emulator.arm.script_host.install_interpreter
@@ -88,7 +88,12 @@ class EmulatedArm:
         self.ref = motion.Reference(q0.copy(), np.zeros(6), np.zeros(6))
         self._last_status_tick = -1
         if config.boot == "running":
-            self.modes.robot_mode = RobotMode.RUNNING
+            self._notices(self._modes.boot_running(self.now))
+
+    @property
+    def modes(self) -> ModeMachine:
+        """The robot-mode / safety-mode machine; modes change only through its events."""
+        return self._modes
 
     # ----------------------------------------------------------------------------------------
     # cycle
@@ -208,6 +213,22 @@ class EmulatedArm:
     def restart_safety(self) -> None:
         self.slot.stop()
         self.event(Event.RESTART_SAFETY)
+
+    def restart(self) -> None:
+        """A controller restart: program stopped, modes as booted (``config.boot``), the arm held
+        where it is, registers, I/O, speed slider and loaded program reset, no queued messages."""
+        self.slot.stop()
+        self.slot = ProgramSlot(engine=self.slot.engine)
+        self.event(Event.CONTROLLER_BOOT)
+        if self.config.boot == "running":
+            self._notices(self._modes.boot_running(self.now))
+        q = self.physics.q(self.name)
+        self._gen = motion.Hold(q)
+        self.ref = motion.Reference(q.copy(), np.zeros(6), np.zeros(6))
+        s = self.status
+        s.registers, s.io = Registers(), IOState()
+        s.speed_slider, s.loaded_program, s.external_force_torque = 1.0, None, ZERO6
+        self.outbox.clear()
 
     def shutdown(self) -> None:
         self.power_off()

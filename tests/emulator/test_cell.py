@@ -92,3 +92,44 @@ def test_driving_one_arm_into_the_other_stops_both_with_c153_and_unlock_after_5_
     left.move_joints([0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0], v=0.5, a=1.0)
     c.run_cycles(400)
     assert left.status.safety_mode == SafetyMode.NORMAL
+
+
+def test_a_run_changes_modes_only_by_table_rows_and_every_channel_reads_the_same_mode():
+    from urhil.emulator.arm.modes import Event, RobotModeChanged, SafetyChanged, transitions
+
+    c = cell(model="ur10")
+    arm = c.arms["left"]
+    seen: list = []
+    handle = arm._notices
+
+    def record(notices):
+        seen.extend(n for n in notices if isinstance(n, RobotModeChanged | SafetyChanged))
+        return handle(notices)
+
+    arm._notices = record  # every notice of the machine passes here
+    steps = [
+        lambda: arm.protective_stop(), lambda: None, lambda: arm.unlock_protective_stop(),
+        lambda: arm.event(Event.ROBOT_ESTOP), lambda: arm.event(Event.ESTOP_RELEASE),
+        lambda: arm.power_on(), lambda: arm.brake_release(), lambda: arm.event(Event.REDUCED_ON),
+        lambda: arm.event(Event.SAFEGUARD_STOP), lambda: arm.power_off(),
+        lambda: c.restart_arm("left"),
+    ]
+    for step in steps:
+        step()
+        for _ in range(int(3.0 / c.period)):  # past every delay and the 5 s lockout, in two steps
+            c.cycle()
+            s, m = arm.status, arm.modes
+            assert (s.robot_mode, s.safety_mode, s.safety_status) == (m.robot_mode, m.safety_mode,
+                                                                      m.safety_mode)
+            assert s.is_power_on == m.powered and s.speed_scaling == float(m.can_move)
+    rows = transitions()
+    assert all((n.event, n.old, n.new) in rows for n in seen)
+    events = {n.event for n in seen}
+    assert events >= {Event.PROTECTIVE_STOP, Event.UNLOCK_PROTECTIVE_STOP, Event.ROBOT_ESTOP,
+                      Event.ESTOP_RELEASE, Event.POWER_ON, Event.POWERED_UP, Event.BRAKES_RELEASED,
+                      Event.REDUCED_ON, Event.SAFEGUARD_STOP, Event.POWER_OFF, Event.CONTROLLER_BOOT}
+    # The restart boots straight into RUNNING (boot "running") through power-on and brake release.
+    boot = [(n.event, n.new) for n in seen[-3:]]
+    assert boot == [(Event.POWER_ON, RobotMode.POWER_ON), (Event.POWERED_UP, RobotMode.IDLE),
+                    (Event.BRAKES_RELEASED, RobotMode.RUNNING)]
+    assert arm.status.robot_mode == RobotMode.RUNNING and arm.modes.can_move

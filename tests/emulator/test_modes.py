@@ -6,7 +6,15 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 from urhil.emulator.arm.enums import RobotMode, SafetyMode
-from urhil.emulator.arm.modes import ErrorCode, Event, ModeMachine, Refused, SafetyChanged
+from urhil.emulator.arm.modes import (
+    ErrorCode,
+    Event,
+    ModeMachine,
+    Refused,
+    RobotModeChanged,
+    SafetyChanged,
+    transitions,
+)
 
 
 def powered_up(now: float = 0.0) -> ModeMachine:
@@ -97,3 +105,58 @@ def test_any_event_sequence_keeps_the_invariants(seq):
                              SafetyMode.VIOLATION, SafetyMode.FAULT):
             assert not m.powered
         assert (m.protective_stop_time is not None) == (m.safety_mode == SafetyMode.PROTECTIVE_STOP)
+
+
+@given(st.lists(st.tuples(st.sampled_from(list(Event)), st.floats(0, 3)), max_size=40),
+       st.booleans())
+def test_every_mode_change_is_a_row_of_the_tables(seq, boot_running):
+    m = ModeMachine()
+    rows = transitions()
+    robot, safety = m.robot_mode, m.safety_mode
+    now = 0.0
+    notices = m.boot_running(now) if boot_running else []
+    for ev, dt in seq:
+        now += dt
+        notices += m.handle(ev, now) + m.tick(now)
+    for n in notices:
+        if isinstance(n, RobotModeChanged):
+            assert (n.event, n.old, n.new) in rows and n.old == robot
+            robot = n.new
+        elif isinstance(n, SafetyChanged):
+            assert (n.event, n.old, n.new) in rows and n.old == safety
+            safety = n.new
+    # The notices account for every change: replaying them ends where the machine is.
+    assert (robot, safety) == (m.robot_mode, m.safety_mode)
+
+
+def test_the_modes_cannot_be_assigned():
+    m = ModeMachine()
+    with pytest.raises(AttributeError):
+        m.robot_mode = RobotMode.RUNNING  # type: ignore[misc]
+    with pytest.raises(AttributeError):
+        m.safety_mode = SafetyMode.NORMAL  # type: ignore[misc]
+
+
+@pytest.mark.parametrize("event", [Event.POWERED_UP, Event.BRAKES_RELEASED])
+def test_timer_events_come_from_the_timers_only(event):
+    m = ModeMachine()
+    m.handle(Event.POWER_ON, 0.0)
+    assert isinstance(m.handle(event, 0.0)[0], Refused)
+    assert m.robot_mode == RobotMode.POWER_ON
+
+
+def test_boot_running_goes_through_power_on_and_brake_release():
+    class Recorder(ModeMachine):
+        def handle(self, event, now, **kw):
+            self.events.append(event)
+            return super().handle(event, now, **kw)
+
+    m = Recorder(power_on_delay=0.5, brake_release_delay=1.0)
+    m.events = []
+    notices = m.boot_running(60.0)
+    assert m.events == [Event.POWER_ON, Event.BRAKE_RELEASE]
+    assert [(n.event, n.old, n.new) for n in notices] == [
+        (Event.POWER_ON, RobotMode.POWER_OFF, RobotMode.POWER_ON),
+        (Event.POWERED_UP, RobotMode.POWER_ON, RobotMode.IDLE),
+        (Event.BRAKES_RELEASED, RobotMode.IDLE, RobotMode.RUNNING)]
+    assert m.can_move and m.safety_mode == SafetyMode.NORMAL
