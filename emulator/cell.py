@@ -29,7 +29,7 @@ import logging
 import queue
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
 from urhil.emulator.arm.arm import EmulatedArm
@@ -41,6 +41,7 @@ from urhil.emulator.faults import FaultManager
 from urhil.emulator.physics import objects as objmod
 from urhil.emulator.physics.world import CellPhysics
 from urhil.emulator.sensors.depth import DepthSensor
+from urhil.emulator.transport.pipe import Pipe
 from urhil.emulator.transport.tcp import Reactor
 from urhil.models.cell import ArmMount, CellDescription
 from urhil.models.mjcf import SceneObject
@@ -58,15 +59,15 @@ class Cell:
         mounts = tuple(ArmMount(s.arm.name, s.arm.model, s.base_xyz, s.base_rpy) for s in config.arms)
         self.description = CellDescription(arms=mounts)
         self.physics = CellPhysics(self.description, timestep=PHYSICS_DT_NS / 1e9, objects=config.objects)
-        self.arms: dict[str, EmulatedArm] = {}
+        arms: dict[str, EmulatedArm] = {}
         self._every: dict[str, int] = {}
         self.base_ns = min(s.arm.step_ns for s in config.arms)
         for s in config.arms:
             arm = EmulatedArm(s.arm, get_params(s.arm.model), self.physics)
-            install_interpreter(arm)
-            self._wire_program_sockets(arm)
-            self.arms[arm.name] = arm
+            self._install_program_engine(arm)
+            arms[arm.name] = arm
             self._every[arm.name] = s.arm.step_ns // self.base_ns
+        self.arms: Mapping[str, EmulatedArm] = arms
         self.substeps = self.base_ns // PHYSICS_DT_NS
         self.period = self.base_ns / 1e9
         self.cycle_index = 0
@@ -81,8 +82,6 @@ class Cell:
             self.clock = VirtualClock(self.period)
         elif config.clock == "lockstep":
             self.clock = LockstepClock(self.period, self._lockstep_ready, self._pump)
-            for a in self.arms.values():  # a program's connect completes in the frame it opens
-                a.script_host.sockets.connect_wait = 2.0
         else:
             self.clock = RealTimeClock(self.period)
         self.faults = FaultManager(self)
@@ -161,11 +160,23 @@ class Cell:
         for a in due:
             a.status.execution_time_ms = dt / 1e6
 
-    def _wire_program_sockets(self, arm: EmulatedArm) -> None:
-        """Sockets a program opens (reverse sockets) pass through fault pipes too."""
+    def _install_program_engine(self, arm: EmulatedArm) -> None:
+        """The URScript interpreter runs the arm's programs; sockets a program opens (reverse
+        sockets) pass through fault pipes too."""
+        install_interpreter(arm)
+        assert arm.script_host is not None  # set by install_interpreter
         socks = arm.script_host.sockets
-        socks.pipe_for = lambda name, a=arm.name: self.faults.pipe(a, f"socket:{name}")
-        socks.connect_allowed = lambda name, a=arm.name: self.faults.connect_allowed(a, f"socket:{name}")
+        if self.config.clock == "lockstep":  # a program's connect completes in the frame it opens
+            socks.connect_wait = 2.0
+        a = arm.name
+
+        def pipe_for(name: str) -> Pipe:
+            return self.faults.pipe(a, f"socket:{name}")
+
+        def connect_allowed(name: str) -> bool:
+            return self.faults.connect_allowed(a, f"socket:{name}")
+
+        socks.pipe_for, socks.connect_allowed = pipe_for, connect_allowed
 
     def _lockstep_ready(self) -> bool:
         return not any(svc.waiting for svcs in self.services.values()
@@ -179,7 +190,7 @@ class Cell:
         for c in self.physics.contacts():
             if c.force <= min(a.config.contact_force_limit for a in self.arms.values()):
                 continue
-            for name in {c.arm1, c.arm2} - {None}:
+            for name in {n for n in (c.arm1, c.arm2) if n is not None}:
                 arm = self.arms.get(name)
                 if arm is not None and arm.modes.can_move and c.force > arm.config.contact_force_limit:
                     arm.protective_stop(code=153, argument=0,
@@ -301,7 +312,10 @@ class Cell:
     def move_object(self, name: str, req: dict) -> dict:
         """A move request (emulator.physics.objects) for a kinematic object; a free one only
         takes a new pose (it is teleported, at rest)."""
-        return self._on_cell(lambda: (self._move_object(name, req), self._object_info(name))[1])
+        def run() -> dict:
+            self._move_object(name, req)
+            return self._object_info(name)
+        return self._on_cell(run)
 
     def remove_object(self, name: str) -> None:
         def run() -> None:

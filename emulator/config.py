@@ -144,7 +144,7 @@ def build(model: str = "ur10", arms: int = 2, clock: str = "realtime", boot: str
         cfg = ArmConfig(name=name, model=m, version=version,
                         serial_number=str(ov.get("serial_number", f"2018550000{i + 1}")),
                         initial_q=q0, boot=str(ov.get("boot", boot)))
-        specs.append(ArmSpec(cfg, ArmEndpoint(h, int(off)), xyz, rpy))  # type: ignore[arg-type]
+        specs.append(ArmSpec(cfg, ArmEndpoint(h, int(off)), xyz, rpy))
     seen = set()
     for s in specs:
         for ch in STANDARD_PORTS:

@@ -93,7 +93,8 @@ class ControlServer:
 
         self.httpd = ThreadingHTTPServer((host, port), Handler)
         self.httpd.daemon_threads = True
-        self.address = self.httpd.server_address
+        host_, port_ = self.httpd.server_address[:2]
+        self.address = (host_ if isinstance(host_, str) else host_.decode(), int(port_))
         self._thread = threading.Thread(target=self.httpd.serve_forever, args=(0.05,), name="urhil-control",
                                         daemon=True)
 

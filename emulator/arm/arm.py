@@ -17,6 +17,7 @@ import logging
 import math
 import os
 from dataclasses import dataclass, field
+from typing import Protocol, cast
 
 import numpy as np
 from urhil.emulator.arm import motion
@@ -30,7 +31,8 @@ from urhil.emulator.arm.messages import (
 )
 from urhil.emulator.arm.modes import ErrorCode, Event, ModeMachine, Notice, Refused, SafetyChanged
 from urhil.emulator.arm.program import Program, ProgramSlot
-from urhil.emulator.arm.status import ZERO6, ArmStatus, IOState, Registers
+from urhil.emulator.arm.status import ZERO6, ArmStatus, IOState, Registers, Vec6
+from urhil.emulator.urscript.sockets import ScriptSockets
 from urhil.emulator.version import SoftwareVersion
 from urhil.models.kinematics import matrix_to_pose
 
@@ -40,6 +42,14 @@ HOME_Q = (0.0, -math.pi / 2, math.pi / 2, -math.pi / 2, -math.pi / 2, 0.0)
 STOP_DECEL = 8.0  # rad/s², leading joint, protective (category 2) and program stops
 ESTOP_DECEL = 15.0  # rad/s², category 1 stop before power is cut
 TORQUE_CONSTANT = (0.125, 0.125, 0.125, 0.092, 0.092, 0.092)  # Nm per A [U: plausible, not UR data]
+
+
+class ScriptHost(Protocol):
+    """What the arm and the cell need of the interpreter's arm side (script_host.ArmHost)."""
+
+    sockets: ScriptSockets
+
+    def on_rtde_input(self, values: dict) -> None: ...
 
 
 @dataclass
@@ -74,7 +84,7 @@ class EmulatedArm:
                                   brake_release_delay=config.brake_release_delay)
         self.slot = ProgramSlot()
         self.outbox: list[Stamped] = []
-        self.script_host = None  # set by emulator.arm.script_host.install_interpreter
+        self.script_host: ScriptHost | None = None  # set by emulator.arm.script_host.install_interpreter
         self.remote_control = True
         self.operational_mode: str | None = None
         self.user_role = "PROGRAMMER"
@@ -304,7 +314,7 @@ class EmulatedArm:
         """Hook for input side effects beyond registers and I/O (watchdogs, external F/T)."""
         ft = values.get("external_force_torque")
         if ft is not None:
-            self.status.external_force_torque = tuple(float(x) for x in ft)
+            self.status.external_force_torque = cast(Vec6, tuple(float(x) for x in ft))
         if self.script_host is not None:
             self.script_host.on_rtde_input(values)  # watchdogs
 
@@ -359,15 +369,15 @@ class EmulatedArm:
         s.torque_actual = tuple(tau.tolist())
         s.moment_target = s.torque_actual
         powered = self.modes.powered
-        cur = tuple(t / k for t, k in zip(s.torque_actual, TORQUE_CONSTANT, strict=True)) if powered \
-            else (0.0,) * 6
+        cur = cast(Vec6, tuple(t / k for t, k in zip(s.torque_actual, TORQUE_CONSTANT, strict=True))) \
+            if powered else ZERO6
         s.current_actual = s.current_target = s.current_window = s.joint_control_output = cur
         s.joint_voltage = (48.0,) * 6 if powered else (0.0,) * 6
         mode = self.modes.robot_mode
         jm = (JointMode.RUNNING if mode == RobotMode.RUNNING else
               JointMode.IDLE if mode in (RobotMode.IDLE, RobotMode.POWER_ON) else JointMode.POWER_OFF)
         s.joint_modes = (int(jm),) * 6
-        pose = tuple(matrix_to_pose(ph.tool0_in_base(self.name)))
+        pose = cast(Vec6, tuple(matrix_to_pose(ph.tool0_in_base(self.name))))
         s.tcp_pose_actual = pose
         s.flange_pose_actual = pose
         s.tcp_pose_target = pose
