@@ -38,6 +38,7 @@ from urhil.models.ports import PORTS
 
 STANDARD_PORTS = PORTS  # a cell's arms use these, offset per arm when they share one address
 MODELS = ("ur10", "ur10e")
+Vec3 = tuple[float, float, float]
 
 
 class ConfigError(ValueError):
@@ -57,8 +58,8 @@ class ArmEndpoint:
 class ArmSpec:
     arm: ArmConfig
     endpoint: ArmEndpoint
-    base_xyz: tuple[float, float, float]
-    base_rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    base_xyz: Vec3
+    base_rpy: Vec3 = (0.0, 0.0, 0.0)
 
 
 @dataclass
@@ -91,10 +92,22 @@ def _loopback(host: str, what: str) -> str:
     return host
 
 
-def build(model: str = "ur10", arms: int = 2, clock: str = "realtime", boot: str = "power_off",  # noqa: C901 - to split (#11)
+def build(model: str = "ur10", arms: int = 2, clock: str = "realtime", boot: str = "power_off",
           host: str | None = None, port_offset: int = 100, control_port: int | None = 8474,
           arm_overrides: list[dict] | None = None) -> CellConfig:
     """A cell of ``arms`` arms of ``model``, laid out along x (two arms: x = -0.5 and +0.5)."""
+    _check_options(model, arms, clock, boot)
+    names = ["left", "right"] if arms == 2 else [f"arm{i}" for i in range(arms)]
+    overrides = arm_overrides or [{} for _ in range(arms)]
+    if len(overrides) != arms:
+        raise ConfigError("arm list length does not match the arm count")
+    specs = [_arm_spec(i, ov, arms, names[i], model, boot, host, port_offset)
+             for i, ov in enumerate(overrides)]
+    _check_unique(specs)
+    return CellConfig(arms=specs, clock=clock, control_port=control_port)
+
+
+def _check_options(model: str, arms: int, clock: str, boot: str) -> None:
     if model not in MODELS:
         raise ConfigError(f"model must be one of {', '.join(MODELS)}, got {model!r}")
     if clock not in ("realtime", "virtual", "lockstep"):
@@ -103,48 +116,70 @@ def build(model: str = "ur10", arms: int = 2, clock: str = "realtime", boot: str
         raise ConfigError(f"boot must be 'power_off' or 'running', got {boot!r}")
     if not 1 <= arms <= 16:
         raise ConfigError(f"arms must be between 1 and 16, got {arms}")
-    names = ["left", "right"] if arms == 2 else [f"arm{i}" for i in range(arms)]
-    overrides = arm_overrides or [{} for _ in range(arms)]
-    if len(overrides) != arms:
-        raise ConfigError("arm list length does not match the arm count")
-    specs: list[ArmSpec] = []
+
+
+_ARM_KEYS = {"name", "host", "port_offset", "model", "version", "base_xyz", "base_rpy",
+             "serial_number", "initial_q", "boot"}
+
+
+def _arm_spec(i: int, ov: dict, arms: int, default_name: str, model: str, boot: str,
+              host: str | None, port_offset: int) -> ArmSpec:
+    """Arm ``i`` of ``arms``: the cell's defaults, overridden by its entry ``ov``."""
+    unknown = set(ov) - _ARM_KEYS
+    if unknown:
+        raise ConfigError(f"arm {i}: unknown keys {sorted(unknown)}")
+    m = ov.get("model", model)
+    version = _arm_version(i, ov, m)
+    name = str(ov.get("name", default_name))
+    endpoint = _arm_endpoint(i, ov, name, host, port_offset)
+    xyz, rpy, q0 = _arm_pose(i, ov, name, arms)
+    cfg = ArmConfig(name=name, model=m, version=version,
+                    serial_number=str(ov.get("serial_number", f"2018550000{i + 1}")),
+                    initial_q=q0, boot=str(ov.get("boot", boot)))
+    return ArmSpec(cfg, endpoint, xyz, rpy)
+
+
+def _arm_version(i: int, ov: dict, m: str) -> SoftwareVersion:
+    if m not in MODELS:
+        raise ConfigError(f"arm {i}: model must be one of {', '.join(MODELS)}, got {m!r}")
+    try:
+        version = SoftwareVersion.parse(str(ov["version"])) if "version" in ov else default_version(m)
+    except ValueError as e:
+        raise ConfigError(f"arm {i}: {e}") from None
+    if version.is_e_series != (m == "ur10e"):
+        raise ConfigError(f"arm {i}: version {version} does not fit model {m} "
+                          "(ur10 runs CB3 3.x, ur10e e-Series 5.x)")
+    return version
+
+
+def _arm_endpoint(i: int, ov: dict, name: str, host: str | None, port_offset: int) -> ArmEndpoint:
+    if host is not None:
+        h, off = host, ov.get("port_offset", i * port_offset)
+    else:
+        h, off = ov.get("host", f"127.0.0.{2 + i}"), ov.get("port_offset", 0)
+    _loopback(h, f"arm {name}")
+    if h == "127.0.0.1":
+        raise ConfigError(f"arm {name}: 127.0.0.1 is the PC side (clients serve their reverse "
+                          "sockets there); give arms 127.0.0.2 and up")
+    return ArmEndpoint(h, int(off))
+
+
+def _arm_pose(i: int, ov: dict, name: str, arms: int) -> tuple[Vec3, Vec3, tuple[float, ...]]:
+    """Base position and orientation in the cell, and the initial joint angles."""
     spacing = 1.0
-    for i, ov in enumerate(overrides):
-        unknown = set(ov) - {"name", "host", "port_offset", "model", "version", "base_xyz",
-                             "base_rpy", "serial_number", "initial_q", "boot"}
-        if unknown:
-            raise ConfigError(f"arm {i}: unknown keys {sorted(unknown)}")
-        m = ov.get("model", model)
-        if m not in MODELS:
-            raise ConfigError(f"arm {i}: model must be one of {', '.join(MODELS)}, got {m!r}")
-        try:
-            version = SoftwareVersion.parse(str(ov["version"])) if "version" in ov else default_version(m)
-        except ValueError as e:
-            raise ConfigError(f"arm {i}: {e}") from None
-        if version.is_e_series != (m == "ur10e"):
-            raise ConfigError(f"arm {i}: version {version} does not fit model {m} "
-                              "(ur10 runs CB3 3.x, ur10e e-Series 5.x)")
-        name = str(ov.get("name", names[i]))
-        if host is not None:
-            h, off = host, ov.get("port_offset", i * port_offset)
-        else:
-            h, off = ov.get("host", f"127.0.0.{2 + i}"), ov.get("port_offset", 0)
-        _loopback(h, f"arm {name}")
-        if h == "127.0.0.1":
-            raise ConfigError(f"arm {name}: 127.0.0.1 is the PC side (clients serve their reverse "
-                              "sockets there); give arms 127.0.0.2 and up")
-        x0 = -spacing * (arms - 1) / 2
-        xyz = tuple(float(v) for v in ov.get("base_xyz", (x0 + i * spacing, 0.0, 0.0)))
-        rpy = tuple(float(v) for v in ov.get("base_rpy", (0.0, 0.0, 0.0)))
-        if len(xyz) != 3 or len(rpy) != 3:
-            raise ConfigError(f"arm {name}: base_xyz and base_rpy take 3 numbers")
-        q0 = tuple(float(v) for v in ov.get("initial_q", HOME_Q))
-        if len(q0) != 6:
-            raise ConfigError(f"arm {name}: initial_q takes 6 joint angles")
-        cfg = ArmConfig(name=name, model=m, version=version,
-                        serial_number=str(ov.get("serial_number", f"2018550000{i + 1}")),
-                        initial_q=q0, boot=str(ov.get("boot", boot)))
-        specs.append(ArmSpec(cfg, ArmEndpoint(h, int(off)), xyz, rpy))
+    x0 = -spacing * (arms - 1) / 2
+    xyz = tuple(float(v) for v in ov.get("base_xyz", (x0 + i * spacing, 0.0, 0.0)))
+    rpy = tuple(float(v) for v in ov.get("base_rpy", (0.0, 0.0, 0.0)))
+    if len(xyz) != 3 or len(rpy) != 3:
+        raise ConfigError(f"arm {name}: base_xyz and base_rpy take 3 numbers")
+    q0 = tuple(float(v) for v in ov.get("initial_q", HOME_Q))
+    if len(q0) != 6:
+        raise ConfigError(f"arm {name}: initial_q takes 6 joint angles")
+    return (xyz[0], xyz[1], xyz[2]), (rpy[0], rpy[1], rpy[2]), q0
+
+
+def _check_unique(specs: list[ArmSpec]) -> None:
+    """Every arm port is bound once; arm names are unique."""
     seen = set()
     for s in specs:
         for ch in STANDARD_PORTS:
@@ -155,7 +190,6 @@ def build(model: str = "ur10", arms: int = 2, clock: str = "realtime", boot: str
             seen.add(key)
     if len({s.arm.name for s in specs}) != len(specs):
         raise ConfigError("arm names must be unique")
-    return CellConfig(arms=specs, clock=clock, control_port=control_port)
 
 
 def load(path: str, **flags) -> CellConfig:

@@ -29,14 +29,18 @@ from __future__ import annotations
 import ipaddress
 import json
 import threading
+from collections.abc import Callable
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
 from urllib.parse import parse_qs, urlparse
 
-from urhil.emulator.arm.modes import Event
+from urhil.emulator.arm.modes import TIMER_EVENTS, Event
 from urhil.emulator.clock import VirtualClock
 
 TIMEOUT_S = 10.0
+# Events a client may raise: not the machine's own timers, nor a controller boot (that is the
+# controller_restart fault, which restarts the whole controller).
+SAFETY_EVENTS = {e.name.lower(): e for e in Event if e not in (*TIMER_EVENTS, Event.CONTROLLER_BOOT)}
 
 
 class ApiError(Exception):
@@ -119,67 +123,83 @@ class ControlServer:
             raise ApiError(404, f"no arm {name!r}; arms: {sorted(self.cell.arms)}")
         return arm
 
-    def dispatch(self, method: str, path: str, body: dict) -> Any:  # noqa: C901 - to split (#11)
+    def dispatch(self, method: str, path: str, body: dict) -> Any:
         url = urlparse(path)
         parts = [p for p in url.path.split("/") if p]
         query = {k: v[-1] for k, v in parse_qs(url.query).items()}
-        if method == "GET" and parts == ["status"]:
-            return self._on_cell(self.cell.status_summary)
-        if len(parts) == 3 and parts[0] == "arms":
+        head = parts[0] if parts else ""
+        if head == "arms" and len(parts) == 3:
             arm = self._arm(parts[1])
-            verb = parts[2]
-            if method == "GET" and verb == "trace":
-                since = float(query.get("since", 0.0))
-                first = int(query.get("cycle_from", 0))
-                trace = self._on_cell(lambda: self.cell.trace(arm.name, since, cycles=True, cycle_from=first))
-                if query.get("cycles") in ("1", "true"):
-                    return {"trace": [[t, list(q), k] for t, q, k in trace]}
-                return {"trace": [[t, list(q)] for t, q, _ in trace]}
-            if method == "POST" and verb == "move":
-                q = body.get("q")
-                if not isinstance(q, list) or len(q) != 6:
-                    raise ApiError(400, "move needs q: a list of 6 joint angles")
-                v, a, t = float(body.get("v", 1.05)), float(body.get("a", 1.4)), float(body.get("t", 0.0))
-                self._on_cell(lambda: arm.move_joints([float(x) for x in q], v=v, a=a, t=t))
-                return {"ok": True}
-            if method == "POST" and verb == "stop":
-                decel = float(body.get("decel", 8.0))
-                self._on_cell(lambda: arm.stop_motion(decel))
-                return {"ok": True}
-            if method == "POST" and verb == "safety":
-                name = str(body.get("event", "")).upper()
-                if name not in Event.__members__:
-                    raise ApiError(400, f"unknown safety event {body.get('event')!r}; one of "
-                                        f"{sorted(e.lower() for e in Event.__members__)}")
-                notices = self._on_cell(lambda: arm.event(Event[name]))
-                return {"notices": [repr(n) for n in notices]}
-            if method == "POST" and verb == "power":
-                action = {"on": arm.power_on, "off": arm.power_off,
-                          "brake_release": arm.brake_release}.get(str(body.get("action")))
-                if action is None:
-                    raise ApiError(400, "power action is one of on, off, brake_release")
-                self._on_cell(action)
-                return {"ok": True}
-        if parts and parts[0] == "faults":
-            try:
-                return self._on_cell(lambda: self.cell.faults.api(method, parts, body, query))
-            except LookupError as e:
-                raise ApiError(404, str(e)) from None
-            except ValueError as e:
-                raise ApiError(400, str(e)) from None
-        if parts and parts[0] == "capture":
+            verb = _ARM_VERBS.get((method, parts[2]))
+            if verb is not None:
+                return verb(self, arm, body, query)
+        elif head == "faults":
+            return self._faults(method, parts, body, query)
+        elif head == "capture":
             return self._capture(method, parts[1:], body)
-        if parts and parts[0] == "objects":
+        elif head == "objects":
             return self._objects(method, parts[1:], body)
-        if method == "GET" and parts == ["sensors"]:
+        elif method == "GET" and parts == ["status"]:
+            return self._on_cell(self.cell.status_summary)
+        elif method == "GET" and parts == ["sensors"]:
             return {"sensors": self.cell.sensor_summary()}
-        if method == "POST" and parts == ["clock", "grant"]:
-            clock = self.cell.clock
-            if not isinstance(clock, VirtualClock):
-                raise ApiError(409, "the cell runs on the real-time clock")
-            clock.grant(int(body.get("cycles", 1)))
-            return {"ok": True}
+        elif method == "POST" and parts == ["clock", "grant"]:
+            return self._grant(body)
         raise ApiError(404, f"no such endpoint: {method} {url.path}")
+
+    # -- /arms/<name>/<verb> -----------------------------------------------------------------
+    def _trace(self, arm, body: dict, query: dict) -> Any:
+        since = float(query.get("since", 0.0))
+        first = int(query.get("cycle_from", 0))
+        trace = self._on_cell(lambda: self.cell.trace(arm.name, since, cycles=True, cycle_from=first))
+        if query.get("cycles") in ("1", "true"):
+            return {"trace": [[t, list(q), k] for t, q, k in trace]}
+        return {"trace": [[t, list(q)] for t, q, _ in trace]}
+
+    def _move(self, arm, body: dict, query: dict) -> Any:
+        q = body.get("q")
+        if not isinstance(q, list) or len(q) != 6:
+            raise ApiError(400, "move needs q: a list of 6 joint angles")
+        v, a, t = float(body.get("v", 1.05)), float(body.get("a", 1.4)), float(body.get("t", 0.0))
+        self._on_cell(lambda: arm.move_joints([float(x) for x in q], v=v, a=a, t=t))
+        return {"ok": True}
+
+    def _stop(self, arm, body: dict, query: dict) -> Any:
+        decel = float(body.get("decel", 8.0))
+        self._on_cell(lambda: arm.stop_motion(decel))
+        return {"ok": True}
+
+    def _safety(self, arm, body: dict, query: dict) -> Any:
+        event = SAFETY_EVENTS.get(str(body.get("event", "")).lower())
+        if event is None:
+            raise ApiError(400, f"unknown safety event {body.get('event')!r}; one of "
+                                f"{sorted(SAFETY_EVENTS)}")
+        notices = self._on_cell(lambda: arm.event(event))
+        return {"notices": [repr(n) for n in notices]}
+
+    def _power(self, arm, body: dict, query: dict) -> Any:
+        action = {"on": arm.power_on, "off": arm.power_off,
+                  "brake_release": arm.brake_release}.get(str(body.get("action")))
+        if action is None:
+            raise ApiError(400, "power action is one of on, off, brake_release")
+        self._on_cell(action)
+        return {"ok": True}
+
+    # -- the cell ------------------------------------------------------------------------------
+    def _faults(self, method: str, parts: list[str], body: dict, query: dict) -> Any:
+        try:
+            return self._on_cell(lambda: self.cell.faults.api(method, parts, body, query))
+        except LookupError as e:
+            raise ApiError(404, str(e)) from None
+        except ValueError as e:
+            raise ApiError(400, str(e)) from None
+
+    def _grant(self, body: dict) -> Any:
+        clock = self.cell.clock
+        if not isinstance(clock, VirtualClock):
+            raise ApiError(409, "the cell runs on the real-time clock")
+        clock.grant(int(body.get("cycles", 1)))
+        return {"ok": True}
 
     def _objects(self, method: str, parts: list[str], body: dict) -> Any:
         from urhil.emulator.physics.objects import object_from_dict
@@ -225,3 +245,12 @@ class ControlServer:
                 raise ApiError(400, str(e)) from None
             return {"files": {arm: str(p) for arm, p in files.items()}}
         raise ApiError(404, f"no such endpoint: {method} /capture/{'/'.join(parts)}")
+
+
+_ARM_VERBS: dict[tuple[str, str], Callable[[ControlServer, Any, dict, dict], Any]] = {
+    ("GET", "trace"): ControlServer._trace,
+    ("POST", "move"): ControlServer._move,
+    ("POST", "stop"): ControlServer._stop,
+    ("POST", "safety"): ControlServer._safety,
+    ("POST", "power"): ControlServer._power,
+}

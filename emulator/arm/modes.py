@@ -108,7 +108,7 @@ _NORMALISH = (SafetyMode.NORMAL, SafetyMode.REDUCED)
 _ESTOPS = (SafetyMode.ROBOT_EMERGENCY_STOP, SafetyMode.SYSTEM_EMERGENCY_STOP)
 _LATCHED = _ESTOPS + (SafetyMode.VIOLATION, SafetyMode.FAULT)
 _POWERED = (RobotMode.POWER_ON, RobotMode.IDLE, RobotMode.RUNNING)
-_TIMERS = (Event.POWERED_UP, Event.BRAKES_RELEASED)
+TIMER_EVENTS = (Event.POWERED_UP, Event.BRAKES_RELEASED)  # raised by tick() only
 
 # Safety transitions: event -> (allowed from, to). ``None`` as "from" means any mode.
 _SAFETY_TABLE: dict[Event, tuple[tuple[SafetyMode, ...] | None, SafetyMode]] = {
@@ -190,7 +190,7 @@ class ModeMachine:
     # -- inputs ----------------------------------------------------------------------------
     def handle(self, event: Event, now: float, code: int | None = None, argument: int = 0,
                text: str = "") -> list[Notice]:
-        if event in _TIMERS:
+        if event in TIMER_EVENTS:
             return [Refused(event, "raised by the machine's own timers only")]
         if event in (Event.POWER_ON, Event.POWER_OFF, Event.BRAKE_RELEASE):
             return self._power_event(event, now)

@@ -131,30 +131,40 @@ Motion = Hold | Twist | Waypoints
 MAX_WAYPOINTS = 10_000
 
 
-def parse_move(req: dict, pos: Vec3, quat: Quat, t0: float) -> Motion:  # noqa: C901 - to split (#11)
+def parse_move(req: dict, pos: Vec3, quat: Quat, t0: float) -> Motion:
     """A motion from a move request (see the module docstring), starting at cell time ``t0``
     from the current pose (pos, quat). ValueError with a clear message for bad input."""
     if not isinstance(req, dict):
         raise ValueError("a move is a mapping with pos, velocity or waypoints")
-    kinds = [k for k in ("pos", "velocity", "waypoints") if k in req]
+    kinds = [k for k in _MOVE_KEYS if k in req]
     if len(kinds) != 1:
         raise ValueError("a move takes exactly one of pos, velocity, waypoints")
-    allowed = {"pos": {"pos", "rpy"}, "velocity": {"velocity", "angular", "duration"},
-               "waypoints": {"waypoints", "loop"}}[kinds[0]]
-    unknown = set(req) - allowed
+    unknown = set(req) - _MOVE_KEYS[kinds[0]]
     if unknown:
         raise ValueError(f"unknown keys for a {kinds[0]} move: {sorted(unknown)}")
     if kinds[0] == "pos":
         q = rpy_to_quat(_vec(req["rpy"], "rpy")) if "rpy" in req else quat
         return Hold(_vec(req["pos"], "pos"), q)  # type: ignore[arg-type]
     if kinds[0] == "velocity":
-        duration = req.get("duration")
-        if duration is not None:
-            duration = float(duration)
-            if not duration >= 0 or not math.isfinite(duration):
-                raise ValueError(f"duration must be >= 0 s, got {req['duration']!r}")
-        return Twist(t0, pos, quat, _vec(req["velocity"], "velocity"),  # type: ignore[arg-type]
-                     _vec(req.get("angular", (0, 0, 0)), "angular"), duration)  # type: ignore[arg-type]
+        return _twist(req, pos, quat, t0)
+    return _waypoints(req, pos, quat, t0)
+
+
+_MOVE_KEYS = {"pos": {"pos", "rpy"}, "velocity": {"velocity", "angular", "duration"},
+              "waypoints": {"waypoints", "loop"}}
+
+
+def _twist(req: dict, pos: Vec3, quat: Quat, t0: float) -> Twist:
+    duration = req.get("duration")
+    if duration is not None:
+        duration = float(duration)
+        if not duration >= 0 or not math.isfinite(duration):
+            raise ValueError(f"duration must be >= 0 s, got {req['duration']!r}")
+    return Twist(t0, pos, quat, _vec(req["velocity"], "velocity"),  # type: ignore[arg-type]
+                 _vec(req.get("angular", (0, 0, 0)), "angular"), duration)  # type: ignore[arg-type]
+
+
+def _waypoints(req: dict, pos: Vec3, quat: Quat, t0: float) -> Waypoints:
     wps = req["waypoints"]
     if not isinstance(wps, list) or not wps or len(wps) > MAX_WAYPOINTS:
         raise ValueError(f"waypoints: a list of 1 to {MAX_WAYPOINTS} mappings with t and pos")
@@ -163,11 +173,7 @@ def parse_move(req: dict, pos: Vec3, quat: Quat, t0: float) -> Motion:  # noqa: 
     qs: list[Quat] = []
     q_prev = quat
     for i, w in enumerate(wps):
-        if not isinstance(w, dict) or "t" not in w or "pos" not in w or set(w) - {"t", "pos", "rpy"}:
-            raise ValueError(f"waypoint {i}: a mapping with t, pos and optional rpy, got {w!r}")
-        t = float(w["t"])
-        if not math.isfinite(t) or t < 0 or (times and t <= times[-1]):
-            raise ValueError(f"waypoint {i}: t must be >= 0 s and increasing, got {w['t']!r}")
+        t = _waypoint_time(i, w, times[-1] if times else None)
         q_prev = rpy_to_quat(_vec(w["rpy"], f"waypoint {i} rpy")) if "rpy" in w else q_prev
         times.append(t)
         ps.append(_vec(w["pos"], f"waypoint {i} pos"))
@@ -177,6 +183,15 @@ def parse_move(req: dict, pos: Vec3, quat: Quat, t0: float) -> Motion:  # noqa: 
         ps.insert(0, pos)
         qs.insert(0, quat)
     return Waypoints(t0, tuple(times), tuple(ps), tuple(qs), _flag(req, "loop"))  # type: ignore[arg-type]
+
+
+def _waypoint_time(i: int, w: object, t_prev: float | None) -> float:
+    if not isinstance(w, dict) or "t" not in w or "pos" not in w or set(w) - {"t", "pos", "rpy"}:
+        raise ValueError(f"waypoint {i}: a mapping with t, pos and optional rpy, got {w!r}")
+    t = float(w["t"])
+    if not math.isfinite(t) or t < 0 or (t_prev is not None and t <= t_prev):
+        raise ValueError(f"waypoint {i}: t must be >= 0 s and increasing, got {w['t']!r}")
+    return t
 
 
 OBJECT_KEYS = {"name", "shape", "size", "pos", "rpy", "mass", "rgba", "friction", "kinematic", "move"}

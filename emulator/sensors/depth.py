@@ -28,6 +28,7 @@ import collections
 import ipaddress
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -91,7 +92,7 @@ class DepthSensorSpec:
             raise ValueError(f"port must be in 1..65535, got {self.port}")
 
     @classmethod
-    def from_dict(cls, d: dict) -> DepthSensorSpec:  # noqa: C901 - to split (#11)
+    def from_dict(cls, d: dict) -> DepthSensorSpec:
         """From a cell-file mapping; ``resolution: [w, h]`` and ``range: [min, max]`` are
         accepted for width/height and range_min/range_max."""
         if not isinstance(d, dict):
@@ -108,23 +109,33 @@ class DepthSensorSpec:
         unknown = set(d) - set(known)
         if unknown:
             raise ValueError(f"unknown sensor keys {sorted(unknown)}")
-        kw: dict[str, Any] = {}
-        for k, v in d.items():
-            if k in ("pos", "rpy"):
-                kw[k] = tuple(float(x) for x in v)
-            elif k in ("width", "height", "seed", "port"):
-                kw[k] = int(v)
-            elif k in ("name", "shutter"):
-                kw[k] = str(v)
-            elif k == "host":
-                kw[k] = None if v is None else str(v)
-            elif k == "see_arms":
-                if not isinstance(v, bool):
-                    raise ValueError(f"see_arms is true or false, got {v!r}")
-                kw[k] = v
-            else:
-                kw[k] = float(v)
+        kw: dict[str, Any] = {k: _FIELD_TYPES.get(k, _float)(k, v) for k, v in d.items()}
         return cls(**kw)
+
+
+def _float(k: str, v: Any) -> float:
+    return float(v)
+
+
+def _see_arms(k: str, v: Any) -> bool:
+    if not isinstance(v, bool):
+        raise ValueError(f"see_arms is true or false, got {v!r}")
+    return v
+
+
+# How each cell-file key becomes a field value (any other key: a float).
+_FIELD_TYPES: dict[str, Callable[[str, Any], Any]] = {
+    "pos": lambda k, v: tuple(float(x) for x in v),
+    "rpy": lambda k, v: tuple(float(x) for x in v),
+    "width": lambda k, v: int(v),
+    "height": lambda k, v: int(v),
+    "seed": lambda k, v: int(v),
+    "port": lambda k, v: int(v),
+    "name": lambda k, v: str(v),
+    "shutter": lambda k, v: str(v),
+    "host": lambda k, v: None if v is None else str(v),
+    "see_arms": _see_arms,
+}
 
 
 def _is_loopback(host: str) -> bool:
