@@ -122,37 +122,38 @@ def _seq(v: Value) -> bool:
     return t is list or t is Pose
 
 
-def _scalar_op(op: str, a: Value, b: Value, node: ast.Node) -> Value:  # noqa: C901 - to split (#11)
+def _scalar_op(op: str, a: Value, b: Value, node: ast.Node) -> Value:
     ta, tb = type(a), type(b)
     if ta is int and tb is int:
-        if op == "+":
-            return wrap_int(a + b)
-        if op == "-":
-            return wrap_int(a - b)
-        if op == "*":
-            return wrap_int(a * b)
-        if b == 0:
-            raise ScriptRuntimeError(node.line, node.col, "Division by zero")
-        if op == "/":
-            return a / b
-        r = abs(a) % abs(b)  # C semantics: the remainder has the sign of the dividend
-        return wrap_int(r if a >= 0 else -r)
+        return _int_op(op, a, b, node)
     if (ta is int or ta is float) and (tb is int or tb is float):
-        x, y = float(a), float(b)
-        if op == "+":
-            return x + y
-        if op == "-":
-            return x - y
-        if op == "*":
-            return x * y
-        if y == 0.0:
-            raise ScriptRuntimeError(node.line, node.col, "Division by zero")
-        if op == "/":
-            return x / y
-        return math.fmod(x, y) if math.isfinite(x) else math.nan  # C fmod(inf, y) is NaN
+        return _float_op(op, float(a), float(b), node)
     if op == "+" and ta is str and tb is str:
         return a + b
     raise _op_error(op, a, b, node)
+
+
+def _int_op(op: str, a: int, b: int, node: ast.Node) -> Value:
+    pyop = _FAST_ARITH.get(op)
+    if pyop is not None:
+        return wrap_int(pyop(a, b))
+    if b == 0:
+        raise ScriptRuntimeError(node.line, node.col, "Division by zero")
+    if op == "/":
+        return a / b
+    r = abs(a) % abs(b)  # C semantics: the remainder has the sign of the dividend
+    return wrap_int(r if a >= 0 else -r)
+
+
+def _float_op(op: str, x: float, y: float, node: ast.Node) -> float:
+    pyop = _FAST_ARITH.get(op)
+    if pyop is not None:
+        return pyop(x, y)
+    if y == 0.0:
+        raise ScriptRuntimeError(node.line, node.col, "Division by zero")
+    if op == "/":
+        return x / y
+    return math.fmod(x, y) if math.isfinite(x) else math.nan  # C fmod(inf, y) is NaN
 
 
 def arith(op: str, a: Value, b: Value, node: ast.Node) -> Value:

@@ -153,7 +153,7 @@ class Scheduler:
                 self.crit_owner, self.crit_depth = None, 0
 
     # -- frames -----------------------------------------------------------------------------
-    def frame(self) -> bool:  # noqa: C901 - to split (#11)
+    def frame(self) -> bool:
         """Run one frame; True once the program has ended."""
         if self.ended:
             return True
@@ -166,46 +166,40 @@ class Scheduler:
             if t.done:
                 any_done = True
                 continue
-            self.current = t
-            self.ops = 0
-            try:
-                r = t.gen.send(None)
-            except StopIteration:
-                self._finished(t)
-                any_done = True
-                if t is self.main:
-                    return self._end()
+            outcome = self._resume(t)
+            if outcome is _RAN:
                 continue
-            except ThreadKilled:
-                self._finished(t)
-                any_done = True
-                if t is self.main:
-                    return self._end()
-                continue
-            except Halt:
+            if outcome is _ENDED or t is self.main:
                 return self._end()
-            except ScriptRuntimeError as e:
-                self.report(e)
-                return self._end()
-            except RecursionError:
-                self.report(ScriptRuntimeError(t.where.line, t.where.col, "Call depth exceeded"))
-                return self._end()
-            except Exception as e:
-                log.exception("urscript: internal error in thread %s", t.name)
-                self.report(ScriptRuntimeError(t.where.line, t.where.col,
-                                               f"urhil internal error: {type(e).__name__}: {e}"))
-                return self._end()
-            if r is SUSPEND:
-                t.starved += 1
-                if t.starved >= self.runaway_frames:
-                    self.report(runaway_error(t.where, t.name))
-                    return self._end()
-            else:
-                t.starved = 0
+            any_done = True
         self.current = None
         if any_done:
             self.threads = [t for t in self.threads if not t.done]
         return False
+
+    def _resume(self, t: ScriptThread) -> str:
+        """Run ``t`` until it yields: ``_RAN``; it returned or killed itself: ``_FINISHED``; the
+        program ends (halt, a runtime error, a runaway thread): ``_ENDED``."""
+        self.current = t
+        self.ops = 0
+        try:
+            r = t.gen.send(None)
+        except (StopIteration, ThreadKilled):
+            self._finished(t)
+            return _FINISHED
+        except Halt:
+            return _ENDED
+        except Exception as e:
+            self.report(_runtime_error(t, e))
+            return _ENDED
+        if r is SUSPEND:
+            t.starved += 1
+            if t.starved >= self.runaway_frames:
+                self.report(runaway_error(t.where, t.name))
+                return _ENDED
+        else:
+            t.starved = 0
+        return _RAN
 
     def _finished(self, t: ScriptThread) -> None:
         t.done = True
@@ -242,6 +236,19 @@ class Scheduler:
         self.threads = []
         self.current = None
         self.crit_owner, self.crit_depth = None, 0
+
+
+_RAN, _FINISHED, _ENDED = "ran", "finished", "ended"  # what resuming a thread did
+
+
+def _runtime_error(t: ScriptThread, e: Exception) -> ScriptRuntimeError:
+    """The runtime error a failure in thread ``t`` reports (called in the except block)."""
+    if isinstance(e, ScriptRuntimeError):
+        return e
+    if isinstance(e, RecursionError):
+        return ScriptRuntimeError(t.where.line, t.where.col, "Call depth exceeded")
+    log.exception("urscript: internal error in thread %s", t.name)
+    return ScriptRuntimeError(t.where.line, t.where.col, f"urhil internal error: {type(e).__name__}: {e}")
 
 
 def exception_message(e: CompileError | ScriptRuntimeError) -> RuntimeExceptionMessage:

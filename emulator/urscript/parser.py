@@ -21,6 +21,8 @@ never a RecursionError.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 from urhil.emulator.urscript import ast
 from urhil.emulator.urscript.errors import CompileError
 from urhil.emulator.urscript.lexer import EOF, FLOAT, INT, LABEL, NAME, STRING, Token, source_line, tokenize
@@ -95,53 +97,60 @@ class _Parser:
         self.nesting -= 1
         return body
 
-    def statement(self, top: bool) -> ast.Stmt:  # noqa: C901 - to split (#11)
+    def statement(self, top: bool) -> ast.Stmt:
         t = self.tok
         k = t.kind
-        if k == "def" or k == "thread" or k == "sec":
-            if k == "sec" and not top:
-                raise self.error("a secondary program must be at the top level")
-            return self.funcdef()
-        if k == "if":
-            self.advance()
-            return self.if_rest(t)
-        if k == "while":
-            self.advance()
-            cond = self.expression()
-            self.expect(":")
-            body = self.block()
-            self.expect("end", "'end'")
-            return ast.While(t.line, t.col, cond, body)
-        if k == "global" or k == "local":
-            self.advance()
-            name = self.expect(NAME, "a variable name")
-            if self.tok.kind == "=":
-                self.advance()
-                target = ast.Name(name.line, name.col, str(name.value))
-                return ast.Assign(t.line, t.col, target, self.expression(), k)
-            return ast.Declare(t.line, t.col, k, str(name.value))
-        if k == "return":
-            self.advance()
-            nxt = self.tok
-            if not nxt.nl and _starts_expression(nxt):
-                return ast.Return(t.line, t.col, self.expression())
-            return ast.Return(t.line, t.col)
+        if k == "sec" and not top:
+            raise self.error("a secondary program must be at the top level")
+        keyword = _KEYWORD_STATEMENTS.get(k)
+        if keyword is not None:
+            return keyword(self, t)
         if k in _SIMPLE:
             self.advance()
             return _SIMPLE[k](t.line, t.col)
-        if k == "kill" or k == "join":
+        return self.expression_statement(t)
+
+    def while_(self, t: Token) -> ast.While:
+        self.advance()
+        cond = self.expression()
+        self.expect(":")
+        body = self.block()
+        self.expect("end", "'end'")
+        return ast.While(t.line, t.col, cond, body)
+
+    def qualified(self, t: Token) -> ast.Assign | ast.Declare:
+        """``global x`` / ``local x``, with an optional assignment."""
+        self.advance()
+        name = self.expect(NAME, "a variable name")
+        if self.tok.kind == "=":
             self.advance()
-            handle = self.expression()
-            cls = ast.Kill if k == "kill" else ast.Join
-            return cls(t.line, t.col, handle)
-        if k == LABEL:
-            self.advance()
-            texts: list[str] = []
-            while self.tok.kind == STRING and not self.tok.nl:
-                texts.append(str(self.advance().value))
-            return ast.Label(t.line, t.col, str(t.value), texts)
+            target = ast.Name(name.line, name.col, str(name.value))
+            return ast.Assign(t.line, t.col, target, self.expression(), t.kind)
+        return ast.Declare(t.line, t.col, t.kind, str(name.value))
+
+    def return_(self, t: Token) -> ast.Return:
+        self.advance()
+        nxt = self.tok
+        if not nxt.nl and _starts_expression(nxt):
+            return ast.Return(t.line, t.col, self.expression())
+        return ast.Return(t.line, t.col)
+
+    def handle_statement(self, t: Token) -> ast.Kill | ast.Join:
+        self.advance()
+        handle = self.expression()
+        cls = ast.Kill if t.kind == "kill" else ast.Join
+        return cls(t.line, t.col, handle)
+
+    def label(self, t: Token) -> ast.Label:
+        self.advance()
+        texts: list[str] = []
+        while self.tok.kind == STRING and not self.tok.nl:
+            texts.append(str(self.advance().value))
+        return ast.Label(t.line, t.col, str(t.value), texts)
+
+    def expression_statement(self, t: Token) -> ast.Assign | ast.ExprStmt:
         if not _starts_expression(t):
-            found = "end of script" if k == EOF else repr(t.text)
+            found = "end of script" if t.kind == EOF else repr(t.text)
             raise self.error(f"unexpected {found}, expected a statement")
         expr = self.expression()
         if self.tok.kind == "=":
@@ -180,7 +189,8 @@ class _Parser:
         self.expect("end", "'end'")
         return ast.FuncDef(t.line, t.col, t.kind, str(name.value), params, body)
 
-    def if_rest(self, t: Token) -> ast.If:
+    def if_(self, t: Token) -> ast.If:
+        self.advance()
         branches: list[ast.IfBranch] = []
         kw = t
         while True:
@@ -375,6 +385,13 @@ _SIMPLE: dict[str, type[ast.Break | ast.Continue | ast.Halt | ast.EnterCritical 
     "halt": ast.Halt,
     "enter_critical": ast.EnterCritical,
     "exit_critical": ast.ExitCritical,
+}
+# Statements that start with a keyword (or a label), by the token's kind.
+_KEYWORD_STATEMENTS: dict[str, Callable[[_Parser, Token], ast.Stmt]] = {
+    "def": lambda p, t: p.funcdef(), "thread": lambda p, t: p.funcdef(), "sec": lambda p, t: p.funcdef(),
+    "if": _Parser.if_, "while": _Parser.while_, "global": _Parser.qualified, "local": _Parser.qualified,
+    "return": _Parser.return_, "kill": _Parser.handle_statement, "join": _Parser.handle_statement,
+    LABEL: _Parser.label,
 }
 _EXPR_START = frozenset({NAME, INT, FLOAT, STRING, "True", "False", "(", "[", "-", "+", "not", "run"})
 
