@@ -38,7 +38,7 @@ from urhil.emulator.urscript.builtins import (
     pure_builtins,
     vec,
 )
-from urhil.emulator.urscript.compiler import Builtin, CompiledProgram, builtin, collect_builtins
+from urhil.emulator.urscript.compiled import Builtin, CompiledProgram, builtin, collect_builtins
 from urhil.emulator.urscript.interpreter import Interpreter, ScriptThread
 from urhil.emulator.urscript.sockets import DEFAULT_ALLOW, ScriptSockets
 from urhil.emulator.urscript.values import Matrix, Pose, Value, to_str, type_name

@@ -5,9 +5,12 @@
 :func:`compile_expr` / :func:`evaluate` against a :class:`Scope`; run-time failures are
 :class:`ScriptRuntimeError` with the node's line and column.
 
-Execution: ``compiler`` (name resolution, closures/generators), ``interpreter`` (the program
-slot's engine: threads per control cycle), ``builtins`` (pure built-ins), ``sockets`` (client
-sockets); the arm-bound built-ins are in ``emulator.arm.script_host``.
+Execution: ``analysis`` (the first pass: names to slots, which code may wait), ``compiler`` (one
+compiler over two code shapes: ``closures`` for code that never waits, ``generators`` for code
+that may), ``compiled`` (what compiled code is made of: signals, built-in declarations, the
+compiled program), ``interpreter`` (the program slot's engine: threads per control cycle),
+``builtins`` (pure built-ins), ``sockets`` (client sockets); the arm-bound built-ins are in
+``emulator.arm.script_host``.
 """
 
 from urhil.emulator.urscript import ast

@@ -15,7 +15,7 @@ from collections.abc import Generator
 from typing import Any
 
 import numpy as np
-from urhil.emulator.urscript.compiler import UNDEF, BuiltinError, builtin, collect_builtins
+from urhil.emulator.urscript.compiled import UNDEF, BuiltinError, builtin, collect_builtins
 from urhil.emulator.urscript.values import Matrix, Pose, Value, to_str, type_name, wrap_int
 from urhil.models.kinematics import matrix_to_pose, matrix_to_rotvec, pose_to_matrix, rotvec_to_matrix
 

@@ -32,16 +32,16 @@ from urhil.emulator.arm.messages import RobotMessage, RuntimeExceptionMessage
 from urhil.emulator.arm.program import Program
 from urhil.emulator.urscript import ast
 from urhil.emulator.urscript.builtins import KNOWN_UNSUPPORTED
-from urhil.emulator.urscript.compiler import (
+from urhil.emulator.urscript.compiled import (
     SUSPEND,
     Builtin,
     CompiledProgram,
     FunctionInfo,
     Halt,
     ThreadKilled,
-    compile_program,
     runaway_error,
 )
+from urhil.emulator.urscript.compiler import compile_program
 from urhil.emulator.urscript.errors import CompileError, ScriptRuntimeError
 from urhil.emulator.urscript.parser import parse
 from urhil.emulator.urscript.values import Value

@@ -35,7 +35,7 @@ from typing import Any
 
 from urhil.emulator.transport.pipe import CUT_RST, Pipe
 from urhil.emulator.urscript.builtins import _int, fnum, frames_for
-from urhil.emulator.urscript.compiler import BuiltinError, builtin
+from urhil.emulator.urscript.compiled import BuiltinError, builtin
 from urhil.emulator.urscript.values import Value, to_str, type_name, wrap_int
 
 log = logging.getLogger(__name__)

@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 from urhil.emulator.arm.messages import RuntimeExceptionMessage, TextMessage
 from urhil.emulator.arm.program import Program
 from urhil.emulator.urscript.builtins import pure_builtins
-from urhil.emulator.urscript.compiler import builtin, collect_builtins
+from urhil.emulator.urscript.compiled import builtin, collect_builtins
 from urhil.emulator.urscript.interpreter import TOO_MUCH_BEHIND, Interpreter
 from urhil.emulator.urscript.values import to_str
 
