@@ -191,6 +191,13 @@ def test_unsupported_builtin_names_itself() -> None:
     assert h.texts == ["a"] and (err.line, err.column) == (3, 7) and "get_conveyor_tick_count" in err.text
 
 
+def test_unsupported_builtin_with_a_waiting_argument_names_itself() -> None:
+    _, h, _ = run("def f():\n  def one():\n    sync()\n    return 1\n  end\n  textmsg(\"a\")\n"
+                  "  x = get_flag(one())\n  textmsg(\"b\")\nend")
+    (err,) = h.errors
+    assert h.texts == ["a"] and (err.line, err.column) == (7, 7) and "get_flag" in err.text
+
+
 def test_runtime_errors_carry_position() -> None:
     _, h, _ = run("def f():\n  l = [1, 2]\n  x = l[5]\nend")
     (err,) = h.errors
