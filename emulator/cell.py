@@ -33,7 +33,7 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 from urhil.emulator.arm.arm import EmulatedArm
-from urhil.emulator.arm.script_host import install_interpreter
+from urhil.emulator.arm.script import install_interpreter
 from urhil.emulator.capture.cell_capture import CellCapture
 from urhil.emulator.clock import LockstepClock, RealTimeClock, VirtualClock
 from urhil.emulator.config import CellConfig

@@ -45,7 +45,7 @@ TORQUE_CONSTANT = (0.125, 0.125, 0.125, 0.092, 0.092, 0.092)  # Nm per A [U: pla
 
 
 class ScriptHost(Protocol):
-    """What the arm and the cell need of the interpreter's arm side (script_host.ArmHost)."""
+    """What the arm and the cell need of the interpreter's arm side (emulator.arm.script.ArmHost)."""
 
     sockets: ScriptSockets
 
@@ -84,7 +84,7 @@ class EmulatedArm:
                                   brake_release_delay=config.brake_release_delay)
         self.slot = ProgramSlot()
         self.outbox: list[Stamped] = []
-        self.script_host: ScriptHost | None = None  # set by emulator.arm.script_host.install_interpreter
+        self.script_host: ScriptHost | None = None  # set by emulator.arm.script.install_interpreter
         self.remote_control = True
         self.operational_mode: str | None = None
         self.user_role = "PROGRAMMER"

@@ -10,7 +10,7 @@ compiler over two code shapes: ``closures`` for code that never waits, ``generat
 that may), ``compiled`` (what compiled code is made of: signals, built-in declarations, the
 compiled program), ``interpreter`` (the program slot's engine: threads per control cycle),
 ``builtins`` (pure built-ins), ``sockets`` (client sockets); the arm-bound built-ins are in
-``emulator.arm.script_host``.
+``emulator.arm.script``.
 """
 
 from urhil.emulator.urscript import ast

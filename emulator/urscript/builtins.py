@@ -1,6 +1,6 @@
 """Pure URScript built-ins: math, strings, lists, pose algebra, and the two timing primitives.
 
-Nothing here touches an arm; the arm-bound built-ins live in ``emulator.arm.script_host``. Bad
+Nothing here touches an arm; the arm-bound built-ins live in ``emulator.arm.script``. Bad
 arguments raise :class:`BuiltinError`, which the call site turns into a runtime error at the
 call's line and column. Pose conventions follow the manual [D]: ``pose_add`` adds positions and
 multiplies rotations (R1 R2), ``pose_sub`` is its inverse (``pose_add(pose_sub(a, b), b) == a``),

@@ -15,7 +15,7 @@ import pytest
 from urhil.emulator import config
 from urhil.emulator.arm.enums import RuntimeState
 from urhil.emulator.arm.messages import KeyMessage, RuntimeExceptionMessage, TextMessage
-from urhil.emulator.arm.script_host import install_interpreter
+from urhil.emulator.arm.script import install_interpreter
 from urhil.emulator.cell import Cell
 from urhil.models.kinematics import fk, matrix_to_pose, pose_to_matrix
 
@@ -429,7 +429,7 @@ end""")
             conn.settimeout(2.0)
             assert conn.recv(10) == b""  # closed by the program stop
         assert arm.status.registers.output_int[3] == count  # the thread is gone
-        assert arm.script_host.watchdogs == {} and arm.script_host.sockets.socks == {}
+        assert arm.script_host.watchdogs.armed == {} and arm.script_host.sockets.socks == {}
         assert arm.status.runtime_state == RuntimeState.STOPPED
 
 
