@@ -70,16 +70,11 @@ def _ref_truth(v: object) -> bool:
     raise RefError("type")
 
 
-def ref_eval(t: object) -> Any:  # noqa: C901 - to split (#11)
+def ref_eval(t: object) -> Any:
     if isinstance(t, Lit):
         return t.value
     if isinstance(t, Un):
-        v: Any = ref_eval(t.operand)
-        if t.op == "not":
-            return not _ref_truth(v)
-        if not _is_num(v):
-            raise RefError("type")
-        return _wrap(-v) if isinstance(v, int) else -v
+        return _ref_unary(t.op, ref_eval(t.operand))
     assert isinstance(t, Bin)
     if t.op == "and":
         return _ref_truth(ref_eval(t.left)) and _ref_truth(ref_eval(t.right))
@@ -96,12 +91,24 @@ def ref_eval(t: object) -> Any:  # noqa: C901 - to split (#11)
         raise RefError("type")
     if t.op in ("<", "<=", ">", ">="):
         return {"<": a < b, "<=": a <= b, ">": a > b, ">=": a >= b}[t.op]
+    return _ref_arith(t.op, a, b)
+
+
+def _ref_unary(op: str, v: Any) -> Any:
+    if op == "not":
+        return not _ref_truth(v)
+    if not _is_num(v):
+        raise RefError("type")
+    return _wrap(-v) if isinstance(v, int) else -v
+
+
+def _ref_arith(op: str, a: Any, b: Any) -> Any:
     both_int = isinstance(a, int) and isinstance(b, int)
-    if t.op in ("/", "%") and b == 0:
+    if op in ("/", "%") and b == 0:
         raise RefError("zero")
-    if t.op == "/":
+    if op == "/":
         return float(a) / float(b)
-    if t.op == "%":
+    if op == "%":
         if both_int:
             q = abs(a) // abs(b)
             q = q if (a < 0) == (b < 0) else -q
@@ -110,9 +117,9 @@ def ref_eval(t: object) -> Any:  # noqa: C901 - to split (#11)
             return math.nan  # as C's fmod
         return math.fmod(a, b)
     if both_int:
-        return _wrap({"+": a + b, "-": a - b, "*": a * b}[t.op])
+        return _wrap({"+": a + b, "-": a - b, "*": a * b}[op])
     x, y = float(a), float(b)
-    return {"+": x + y, "-": x - y, "*": x * y}[t.op]
+    return {"+": x + y, "-": x - y, "*": x * y}[op]
 
 
 # -- rendering with minimal parentheses, tracking operator positions ------------------------------
