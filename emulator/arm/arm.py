@@ -109,16 +109,18 @@ class EmulatedArm:
     # cycle
     def control(self, tick: int, now: float) -> None:
         self.now = now
-        self._notices(self.modes.tick(now))
+        modes = self._modes
+        self._notices(modes.tick(now))
         self.slot.step(settled=self._at_rest())
         self._drain_slot()
-        if not self.modes.can_move and not isinstance(self._gen, (motion.Stop, motion.Hold)):
-            decel = ESTOP_DECEL if not self.modes.powered else STOP_DECEL
+        can_move, powered = modes.can_move, modes.powered  # as the program's frame left them
+        if not can_move and not isinstance(self._gen, (motion.Stop, motion.Hold)):
+            decel = ESTOP_DECEL if not powered else STOP_DECEL
             self._gen = motion.Stop(self.ref.q, self.ref.qd, decel)
         # Speed scaling stretches a motion in time; a stop decelerates in real time.
-        scale = self.status.speed_slider * self.status.speed_fraction_limit if self.modes.can_move else 1.0
+        scale = self.status.speed_slider * self.status.speed_fraction_limit if can_move else 1.0
         ref, done = self._gen.step(self.step_time * scale)
-        if done and not self.modes.can_move and self.modes.powered:
+        if done and not can_move and powered:
             # Stopped by safety: hold where the joints are, re-latched every cycle, so an arm
             # pressed against an obstacle relaxes instead of keeping up the clamping force.
             q = self.physics.q(self.name)
@@ -127,7 +129,7 @@ class EmulatedArm:
         # A generator's rates are per unit of its (scaled) time: per second of the cell's, x scale.
         qd = np.clip(ref.qd * scale, -self._vel_max, self._vel_max)
         self.ref = motion.Reference(ref.q, qd, ref.qdd * (scale * scale))
-        if self.modes.powered and self.modes.robot_mode == RobotMode.RUNNING:
+        if modes.robot_mode == RobotMode.RUNNING:
             self.physics.set_servo(self.name, self.ref.q, self.ref.qd)
         else:  # brakes engaged: hold where the joints are
             q = self.physics.q(self.name)
@@ -138,7 +140,7 @@ class EmulatedArm:
     def sense(self, tick: int, now: float) -> None:
         self.now = now
         q = self.physics.q(self.name)
-        if self.modes.can_move:
+        if self._modes.can_move:
             over = (q < self._pos_lo) | (q > self._pos_hi)
             if over.any():
                 j = int(np.argmax(over))
@@ -368,12 +370,13 @@ class EmulatedArm:
         s.qdd_target = tuple(self.ref.qdd.tolist())
         s.torque_actual = tuple(tau.tolist())
         s.moment_target = s.torque_actual
-        powered = self.modes.powered
+        modes = self._modes
+        powered = modes.powered
         cur = cast(Vec6, tuple(t / k for t, k in zip(s.torque_actual, TORQUE_CONSTANT, strict=True))) \
             if powered else ZERO6
         s.current_actual = s.current_target = s.current_window = s.joint_control_output = cur
         s.joint_voltage = (48.0,) * 6 if powered else (0.0,) * 6
-        mode = self.modes.robot_mode
+        mode = modes.robot_mode
         jm = (JointMode.RUNNING if mode == RobotMode.RUNNING else
               JointMode.IDLE if mode in (RobotMode.IDLE, RobotMode.POWER_ON) else JointMode.POWER_OFF)
         s.joint_modes = (int(jm),) * 6
@@ -388,16 +391,16 @@ class EmulatedArm:
         s.tcp_force_scalar = float(np.linalg.norm(wrench[:3]))
         s.momentum = 0.0
         s.robot_mode = mode
-        s.safety_mode = self.modes.safety_mode
-        s.safety_status = self.modes.safety_mode
+        safety = modes.safety_mode
+        s.safety_mode = s.safety_status = safety
         s.is_power_on = powered
         s.robot_voltage = 48.0 if powered else 0.0
         s.robot_current = (0.4 + sum(abs(x) for x in cur) * 0.05) if powered else 0.0
-        s.is_emergency_stopped = self.modes.safety_mode in (
+        s.is_emergency_stopped = safety in (
             SafetyMode.ROBOT_EMERGENCY_STOP, SafetyMode.SYSTEM_EMERGENCY_STOP)
-        s.is_protective_stopped = self.modes.safety_mode == SafetyMode.PROTECTIVE_STOP
+        s.is_protective_stopped = safety == SafetyMode.PROTECTIVE_STOP
         s.runtime_state = self.slot.state
         s.is_program_running = self.slot.running
         s.is_program_paused = self.slot.paused
-        s.speed_scaling = 1.0 if self.modes.can_move else 0.0
+        s.speed_scaling = 1.0 if modes.can_move else 0.0
 
