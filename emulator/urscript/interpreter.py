@@ -166,40 +166,39 @@ class Scheduler:
             if t.done:
                 any_done = True
                 continue
-            outcome = self._resume(t)
-            if outcome is _RAN:
+            self.current = t
+            self.ops = 0
+            try:
+                r = t.gen.send(None)
+            except BaseException as e:  # the thread's end: _stopped tells which (or re-raises)
+                if self._stopped(t, e) or t is self.main:
+                    return self._end()
+                any_done = True
                 continue
-            if outcome is _ENDED or t is self.main:
-                return self._end()
-            any_done = True
+            if r is SUSPEND:
+                t.starved += 1
+                if t.starved >= self.runaway_frames:
+                    self.report(runaway_error(t.where, t.name))
+                    return self._end()
+            else:
+                t.starved = 0
         self.current = None
         if any_done:
             self.threads = [t for t in self.threads if not t.done]
         return False
 
-    def _resume(self, t: ScriptThread) -> str:
-        """Run ``t`` until it yields: ``_RAN``; it returned or killed itself: ``_FINISHED``; the
-        program ends (halt, a runtime error, a runaway thread): ``_ENDED``."""
-        self.current = t
-        self.ops = 0
-        try:
-            r = t.gen.send(None)
-        except (StopIteration, ThreadKilled):
+    def _stopped(self, t: ScriptThread, e: BaseException) -> bool:
+        """Thread ``t`` raised ``e``: False if it finished (returned or killed itself), True if
+        the program ends (halt, a runtime error); anything else is not the program's and goes on."""
+        if isinstance(e, StopIteration | ThreadKilled):
             self._finished(t)
-            return _FINISHED
-        except Halt:
-            return _ENDED
-        except Exception as e:
+            return False
+        if isinstance(e, Halt):
+            return True
+        if isinstance(e, Exception):
             self.report(_runtime_error(t, e))
-            return _ENDED
-        if r is SUSPEND:
-            t.starved += 1
-            if t.starved >= self.runaway_frames:
-                self.report(runaway_error(t.where, t.name))
-                return _ENDED
-        else:
-            t.starved = 0
-        return _RAN
+            return True
+        raise e
 
     def _finished(self, t: ScriptThread) -> None:
         t.done = True
@@ -236,9 +235,6 @@ class Scheduler:
         self.threads = []
         self.current = None
         self.crit_owner, self.crit_depth = None, 0
-
-
-_RAN, _FINISHED, _ENDED = "ran", "finished", "ended"  # what resuming a thread did
 
 
 def _runtime_error(t: ScriptThread, e: Exception) -> ScriptRuntimeError:
