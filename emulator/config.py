@@ -29,15 +29,18 @@ import dataclasses
 import ipaddress
 from dataclasses import dataclass, field
 
-from urhil.emulator.arm.arm import HOME_Q, ArmConfig
+from urhil.emulator.arm.arm import ArmConfig
 from urhil.emulator.physics.objects import object_from_dict
 from urhil.emulator.sensors.depth import DEFAULT_PORT, DepthSensorSpec
 from urhil.emulator.version import CB3_DEFAULT, E_SERIES_DEFAULT, SoftwareVersion
+from urhil.models.cell import row_positions
 from urhil.models.mjcf import PLATE_BODY, SCENE_BODY, TABLE_BODY
+from urhil.models.params import HOME_Q, get_params
+from urhil.models.params import MODELS as ROBOT_MODELS
 from urhil.models.ports import PORTS
 
 STANDARD_PORTS = PORTS  # a cell's arms use these, offset per arm when they share one address
-MODELS = ("ur10", "ur10e")
+MODELS = tuple(ROBOT_MODELS)
 Vec3 = tuple[float, float, float]
 
 
@@ -78,7 +81,7 @@ class CellConfig:
 
 
 def default_version(model: str) -> SoftwareVersion:
-    return E_SERIES_DEFAULT if model == "ur10e" else CB3_DEFAULT
+    return E_SERIES_DEFAULT if get_params(model).e_series else CB3_DEFAULT
 
 
 def _loopback(host: str, what: str) -> str:
@@ -146,7 +149,7 @@ def _arm_version(i: int, ov: dict, m: str) -> SoftwareVersion:
         version = SoftwareVersion.parse(str(ov["version"])) if "version" in ov else default_version(m)
     except ValueError as e:
         raise ConfigError(f"arm {i}: {e}") from None
-    if version.is_e_series != (m == "ur10e"):
+    if version.is_e_series != get_params(m).e_series:
         raise ConfigError(f"arm {i}: version {version} does not fit model {m} "
                           "(ur10 runs CB3 3.x, ur10e e-Series 5.x)")
     return version
@@ -165,10 +168,9 @@ def _arm_endpoint(i: int, ov: dict, name: str, host: str | None, port_offset: in
 
 
 def _arm_pose(i: int, ov: dict, name: str, arms: int) -> tuple[Vec3, Vec3, tuple[float, ...]]:
-    """Base position and orientation in the cell, and the initial joint angles."""
-    spacing = 1.0
-    x0 = -spacing * (arms - 1) / 2
-    xyz = tuple(float(v) for v in ov.get("base_xyz", (x0 + i * spacing, 0.0, 0.0)))
+    """Base position and orientation in the cell (default: arm i of a row), and the initial
+    joint angles."""
+    xyz = tuple(float(v) for v in ov.get("base_xyz", row_positions(arms)[i]))
     rpy = tuple(float(v) for v in ov.get("base_rpy", (0.0, 0.0, 0.0)))
     if len(xyz) != 3 or len(rpy) != 3:
         raise ConfigError(f"arm {name}: base_xyz and base_rpy take 3 numbers")
