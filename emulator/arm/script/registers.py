@@ -15,6 +15,7 @@ from urhil.emulator.arm.script.convert import flag, index
 from urhil.emulator.urscript.builtins import fnum, frames_for, num
 from urhil.emulator.urscript.compiled import BuiltinError, builtin
 from urhil.emulator.urscript.values import Value, to_str
+from urhil.models.rtde import BIT_REGISTERS, REGISTERS
 
 
 class RegisterBuiltins:
@@ -23,31 +24,31 @@ class RegisterBuiltins:
 
     @builtin()
     def read_input_integer_register(self, address: Value) -> int:
-        return int(self.arm.status.registers.input_int[index(address, 48, "register")])
+        return int(self.arm.status.registers.input_int[index(address, REGISTERS, "register")])
 
     @builtin()
     def read_input_float_register(self, address: Value) -> float:
-        return float(self.arm.status.registers.input_double[index(address, 48, "register")])
+        return float(self.arm.status.registers.input_double[index(address, REGISTERS, "register")])
 
     @builtin()
     def read_input_boolean_register(self, address: Value) -> bool:
-        return bool(self.arm.status.registers.input_bits >> index(address, 128, "register") & 1)
+        return bool(self.arm.status.registers.input_bits >> index(address, BIT_REGISTERS, "register") & 1)
 
     @builtin()
     def read_output_integer_register(self, address: Value) -> int:
-        return int(self.arm.status.registers.output_int[index(address, 48, "register")])
+        return int(self.arm.status.registers.output_int[index(address, REGISTERS, "register")])
 
     @builtin()
     def read_output_float_register(self, address: Value) -> float:
-        return float(self.arm.status.registers.output_double[index(address, 48, "register")])
+        return float(self.arm.status.registers.output_double[index(address, REGISTERS, "register")])
 
     @builtin()
     def read_output_boolean_register(self, address: Value) -> bool:
-        return bool(self.arm.status.registers.output_bits >> index(address, 128, "register") & 1)
+        return bool(self.arm.status.registers.output_bits >> index(address, BIT_REGISTERS, "register") & 1)
 
     @builtin()
     def write_output_integer_register(self, address: Value, value: Value) -> None:
-        i = index(address, 48, "register")
+        i = index(address, REGISTERS, "register")
         v = num(value)
         if type(v) is not int:
             if not float(v).is_integer():
@@ -57,11 +58,11 @@ class RegisterBuiltins:
 
     @builtin()
     def write_output_float_register(self, address: Value, value: Value) -> None:
-        self.arm.status.registers.output_double[index(address, 48, "register")] = fnum(value)
+        self.arm.status.registers.output_double[index(address, REGISTERS, "register")] = fnum(value)
 
     @builtin()
     def write_output_boolean_register(self, address: Value, value: Value) -> None:
-        i = index(address, 128, "register")
+        i = index(address, BIT_REGISTERS, "register")
         regs = self.arm.status.registers
         regs.output_bits = regs.output_bits | 1 << i if flag(value) else regs.output_bits & ~(1 << i)
 
