@@ -1,6 +1,6 @@
 """Pure URScript built-ins: math, strings, lists, pose algebra, and the two timing primitives.
 
-Nothing here touches an arm; the arm-bound built-ins live in ``emulator.arm.script_host``. Bad
+Nothing here touches an arm; the arm-bound built-ins live in ``emulator.arm.script``. Bad
 arguments raise :class:`BuiltinError`, which the call site turns into a runtime error at the
 call's line and column. Pose conventions follow the manual [D]: ``pose_add`` adds positions and
 multiplies rotations (R1 R2), ``pose_sub`` is its inverse (``pose_add(pose_sub(a, b), b) == a``),
@@ -15,7 +15,7 @@ from collections.abc import Generator
 from typing import Any
 
 import numpy as np
-from urhil.emulator.urscript.compiler import UNDEF, BuiltinError, builtin, collect_builtins
+from urhil.emulator.urscript.compiled import UNDEF, BuiltinError, builtin, collect_builtins
 from urhil.emulator.urscript.values import Matrix, Pose, Value, to_str, type_name, wrap_int
 from urhil.models.kinematics import matrix_to_pose, matrix_to_rotvec, pose_to_matrix, rotvec_to_matrix
 

@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 from urhil.emulator.arm.messages import RuntimeExceptionMessage, TextMessage
 from urhil.emulator.arm.program import Program
 from urhil.emulator.urscript.builtins import pure_builtins
-from urhil.emulator.urscript.compiler import builtin, collect_builtins
+from urhil.emulator.urscript.compiled import builtin, collect_builtins
 from urhil.emulator.urscript.interpreter import TOO_MUCH_BEHIND, Interpreter
 from urhil.emulator.urscript.values import to_str
 
@@ -189,6 +189,13 @@ def test_unsupported_builtin_names_itself() -> None:
     _, h, _ = run("def f():\n  textmsg(\"a\")\n  x = get_conveyor_tick_count()\n  textmsg(\"b\")\nend")
     (err,) = h.errors
     assert h.texts == ["a"] and (err.line, err.column) == (3, 7) and "get_conveyor_tick_count" in err.text
+
+
+def test_unsupported_builtin_with_a_waiting_argument_names_itself() -> None:
+    _, h, _ = run("def f():\n  def one():\n    sync()\n    return 1\n  end\n  textmsg(\"a\")\n"
+                  "  x = get_flag(one())\n  textmsg(\"b\")\nend")
+    (err,) = h.errors
+    assert h.texts == ["a"] and (err.line, err.column) == (7, 7) and "get_flag" in err.text
 
 
 def test_runtime_errors_carry_position() -> None:
