@@ -25,6 +25,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -101,25 +102,7 @@ def scenarios(n: int, clock: str | None) -> None:
               f"wall {summary(wall_ms, ' ms', 1e3)}; splice lead left {summary(ahead, ' ms', 1e3)}")
 
 
-def main() -> None:  # noqa: C901 - to split (#11)
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--reps", type=int, default=20, help="local replans per splice time (global: a quarter)")
-    ap.add_argument("--seconds", type=float, default=6.0, help="each real-time run for the CPU share")
-    ap.add_argument("--scenarios", type=int, default=0, metavar="N", help="run the obstacle scenarios N times each")
-    ap.add_argument("--clock", choices=["lockstep", "realtime"], default=None, help="--scenarios: the cell's clock")
-    args = ap.parse_args()
-    if args.scenarios:
-        scenarios(args.scenarios, args.clock)
-        return
-
-    kin = CellKinematics(dual_cell("ur10"))
-    limits = JointLimits.for_cell(kin.cell)
-    task = standard_carry(kin, 0.7)
-    traj, _ = carry_trajectory(kin, task.q_start, [task.goal], limits)
-    geo = ArmGeometry(kin, HELD)
-    q0 = traj.sample(0.3)[0]
-    print(f"carry: {traj.duration:.2f} s, 12 joints; box {BOX.lo} .. {BOX.hi}; held object r {HELD.radius} m")
-
+def bench_maps(kin: CellKinematics, geo: ArmGeometry, q0: np.ndarray) -> Any:
     # --- map update per cloud ---------------------------------------------------------------------
     snap = None
     for w, h in ((160, 120), (320, 240)):
@@ -131,7 +114,11 @@ def main() -> None:  # noqa: C901 - to split (#11)
         print(f"map update {w}x{h} ({len(pts)} points, {st.in_region} in region, {st.voxels} voxels, "
               f"{st.self_voxels} self-filtered, {st.occupied} occupied): {summary(ts, ' ms', 1e3)}")
     assert snap is not None
+    return snap
 
+
+
+def bench_queries(geo: ArmGeometry, snap: Any, traj: Any) -> DistanceQuery:
     # --- distance queries ---------------------------------------------------------------------------
     dq = DistanceQuery(geo)
     qs = traj.sample_many(np.linspace(0.0, traj.duration, 200))[0]
@@ -140,12 +127,15 @@ def main() -> None:  # noqa: C901 - to split (#11)
           f"{summary(timed(lambda: dq.clearance(snap, next(it)), 600), ' ms', 1e3)}")
     it = iter(np.tile(qs, (3, 1)))
     print(f"margin query (0.16 m, early exit): {summary(timed(lambda: dq.any_conflict(snap, next(it), 0.16), 600), ' ms', 1e3)}")
+    return dq
 
+
+def bench_replans(kin: CellKinematics, limits: JointLimits, dq: DistanceQuery, snap: Any, traj: Any, task: Any, reps: int) -> None:
     # --- local against global, same map and splice times, interleaved ------------------------------
     rp = Replanner(kin, limits, dq)
     splices = (0.1, 0.15, 0.2, 0.25)
     local, glob, kinds = [], [], {"local": 0, "global": 0, "blocked": 0}
-    for rep in range(args.reps):
+    for rep in range(reps):
         for t_s in splices:
             t0 = time.perf_counter()
             p = rp.local(snap, traj, t_s, task.rel)
@@ -160,6 +150,9 @@ def main() -> None:  # noqa: C901 - to split (#11)
     print(f"global replan (same scene):          {summary(glob, ' ms', 1e3)}")
     print(f"  outcomes {kinds}; global / local median {np.median(glob) / np.median(local):.0f}x")
 
+
+
+def bench_pipeline(kin: CellKinematics, limits: JointLimits, geo: ArmGeometry, traj: Any, task: Any, seconds: float) -> None:
     # --- the whole pipeline at 10 Hz, real time -------------------------------------------------------
     scene320 = scene_cloud(kin, 320, 240)
     for with_worker in (False, True, False, True):  # interleaved: the host's load drifts
@@ -173,7 +166,7 @@ def main() -> None:  # noqa: C901 - to split (#11)
         t, next_cloud, t_ctrl = 0.0, 0.0, 60.0  # trajectory time restarts; controller time does not
         wall0 = time.perf_counter()
         deadline = wall0
-        while time.perf_counter() - wall0 < args.seconds:
+        while time.perf_counter() - wall0 < seconds:
             c0 = time.perf_counter()
             q = running.sample(t)[0]
             mon.record(t_ctrl, q)
@@ -205,6 +198,30 @@ def main() -> None:  # noqa: C901 - to split (#11)
                   f"{len(s.map_s)} maps ({summary(s.map_s, ' ms', 1e3)}), {s.checks} checks "
                   f"({summary(s.check_s, ' ms', 1e3)}), plans {s.plans}, late {s.late}, stops {stops}")
     print(f"(threads alive: {threading.active_count()})")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--reps", type=int, default=20, help="local replans per splice time (global: a quarter)")
+    ap.add_argument("--seconds", type=float, default=6.0, help="each real-time run for the CPU share")
+    ap.add_argument("--scenarios", type=int, default=0, metavar="N", help="run the obstacle scenarios N times each")
+    ap.add_argument("--clock", choices=["lockstep", "realtime"], default=None, help="--scenarios: the cell's clock")
+    args = ap.parse_args()
+    if args.scenarios:
+        scenarios(args.scenarios, args.clock)
+        return
+
+    kin = CellKinematics(dual_cell("ur10"))
+    limits = JointLimits.for_cell(kin.cell)
+    task = standard_carry(kin, 0.7)
+    traj, _ = carry_trajectory(kin, task.q_start, [task.goal], limits)
+    geo = ArmGeometry(kin, HELD)
+    q0 = traj.sample(0.3)[0]
+    print(f"carry: {traj.duration:.2f} s, 12 joints; box {BOX.lo} .. {BOX.hi}; held object r {HELD.radius} m")
+    snap = bench_maps(kin, geo, q0)
+    dq = bench_queries(geo, snap, traj)
+    bench_replans(kin, limits, dq, snap, traj, task, args.reps)
+    bench_pipeline(kin, limits, geo, traj, task, args.seconds)
 
 
 if __name__ == "__main__":

@@ -96,54 +96,57 @@ def _observe(c: DualArmController, rec: RunRecord) -> None:
         b.driver.primary.on_message = msgs.append  # type: ignore[attr-defined]
 
 
-def _run_task(sc: Scenario, emu: EmulatorProcess, c: DualArmController, rec: RunRecord) -> None:  # noqa: C901 - to split (#11)
-    task = rec.task
-    recover = c.recover
-    c.recover = lambda timeout=sc.recover_timeout: recover(timeout)  # type: ignore[method-assign]
-    c.move_to(task.q_start)
-    rec.commands_from = len(c.commands)
-    n_faults = len(c.supervisor.faults)  # type: ignore[union-attr]
-    fired = threading.Event()
-    cell_offset = 0.0
-    if rec.lockstep:  # controller time - cell time (the fault schedule's clock), read once
-        st = emu.control.status()
-        cell_offset = st["arms"]["left"]["time"] - st["cycle"] * st["period"]
+class _Trigger:
+    """Adds the scenario's faults and pushes once the carry reaches ``sc.trigger`` s of trajectory
+    time (the controller's per-cycle hook). Lockstep: at once, while the cell is held, at a cell
+    cycle fixed by the trigger; real time: from a thread, so the HTTP call never delays the loop."""
 
-    def ctrl_now() -> float:
-        return c.sync.clocks[0].to_ctrl(time.perf_counter())
+    def __init__(self, sc: Scenario, emu: EmulatorProcess, c: DualArmController, rec: RunRecord) -> None:
+        self.sc, self.emu, self.c, self.rec = sc, emu, c, rec
+        self.fired = False
+        self.cell_offset = 0.0
+        if rec.lockstep:  # controller time - cell time (the fault schedule's clock), read once
+            st = emu.control.status()
+            self.cell_offset = st["arms"]["left"]["time"] - st["cycle"] * st["period"]
 
-    def inject(t_ctrl: float) -> None:
+    def ctrl_now(self) -> float:
+        return self.c.sync.clocks[0].to_ctrl(time.perf_counter())
+
+    def inject(self, t_ctrl: float) -> None:
+        rec, lockstep = self.rec, self.rec.lockstep
         rec.injected_at = time.perf_counter()
         rec.injected_ctrl = t_ctrl
-        for p in sc.pushes:  # lockstep: the held cell starts the motion at the cycle in hand (t_ctrl)
+        for p in self.sc.pushes:  # lockstep: the held cell starts the motion at the cycle in hand (t_ctrl)
             move = {k: v for k, v in p.items() if k != "name"}
-            lo = t_ctrl if rec.lockstep else ctrl_now()
-            emu.control.move_object(p["name"], **move)
-            rec.pushes.append((dict(p), lo, t_ctrl if rec.lockstep else ctrl_now()))
-        specs = [dict(f) for f in sc.faults]
-        if rec.lockstep:  # a cycle fixed by the trigger, however long this request takes
-            at = round(t_ctrl - cell_offset + INJECT_LEAD, 9)
+            lo = t_ctrl if lockstep else self.ctrl_now()
+            self.emu.control.move_object(p["name"], **move)
+            rec.pushes.append((dict(p), lo, t_ctrl if lockstep else self.ctrl_now()))
+        specs = [dict(f) for f in self.sc.faults]
+        if lockstep:  # a cycle fixed by the trigger, however long this request takes
+            at = round(t_ctrl - self.cell_offset + INJECT_LEAD, 9)
             specs = [{**f, "at": at} for f in specs]
         if specs:
-            rec.injected_ids = emu.control.add_faults(specs)
+            rec.injected_ids = self.emu.control.add_faults(specs)
 
-    def hook(cycle: int, t: float) -> None:
-        st = c.sync.latest(0)
+    def on_cycle(self, cycle: int, t: float) -> None:
+        st = self.c.sync.latest(0)
         t_ctrl = st.t_ctrl if st is not None else 0.0
         if cycle == 1:
-            rec.run_starts.append(time.perf_counter())
-            rec.run_starts_ctrl.append(t_ctrl)
-        if not fired.is_set() and t >= sc.trigger:
-            fired.set()
-            if rec.lockstep:
-                inject(t_ctrl)  # the cell is at most one cycle on: the faults start at ``at``
+            self.rec.run_starts.append(time.perf_counter())
+            self.rec.run_starts_ctrl.append(t_ctrl)
+        if not self.fired and t >= self.sc.trigger:
+            self.fired = True
+            if self.rec.lockstep:
+                self.inject(t_ctrl)  # the cell is at most one cycle on: the faults start at ``at``
             else:
-                threading.Thread(target=inject, args=(t_ctrl,), daemon=True).start()
+                threading.Thread(target=self.inject, args=(t_ctrl,), daemon=True).start()
 
-    c.on_cycle = hook
-    rec.t_task_start = time.perf_counter()
+
+def _perform(sc: Scenario, c: DualArmController, rec: RunRecord) -> None:
+    """The scenario's task, its outcome in the record (an exception is the record's error)."""
     try:
         if sc.task == "carry":
+            task = rec.task
             rec.result = c.carry([task.goal], rel=task.rel, tcp_speed=sc.tcp_speed, max_recoveries=sc.max_recoveries)
             rec.runs = rec.result.runs
         elif sc.task == "collide":
@@ -154,18 +157,36 @@ def _run_task(sc: Scenario, emu: EmulatorProcess, c: DualArmController, rec: Run
     except Exception as e:
         rec.error = f"{type(e).__name__}: {e}"
         log.info("task raised: %s", traceback.format_exc())
+
+
+def _obstacle_stats(c: DualArmController) -> dict[str, Any]:
+    if c.obstacles is None:
+        return {}
+    st = c.obstacles.status
+    return {"checks": st.checks, "plans": dict(st.plans), "late": st.late,
+            "clouds_mapped": len(st.map_s), "stale_q": st.stale_q,
+            "feed_taken": c.clouds.taken if c.clouds else 0,
+            "feed_late": c.clouds.late if c.clouds else 0,
+            "map_ms_median": float(np.median(st.map_s) * 1e3) if st.map_s else None,
+            "check_ms_median": float(np.median(st.check_s) * 1e3) if st.check_s else None}
+
+
+def _run_task(sc: Scenario, emu: EmulatorProcess, c: DualArmController, rec: RunRecord) -> None:
+    recover = c.recover
+    c.recover = lambda timeout=sc.recover_timeout: recover(timeout)  # type: ignore[method-assign]
+    c.move_to(rec.task.q_start)
+    rec.commands_from = len(c.commands)
+    assert c.supervisor is not None
+    n_faults = len(c.supervisor.faults)
+    c.on_cycle = _Trigger(sc, emu, c, rec).on_cycle
+    rec.t_task_start = time.perf_counter()
+    try:
+        _perform(sc, c, rec)
     finally:
         c.on_cycle = None
         rec.t_task_end = time.perf_counter()
-        rec.faults = list(c.supervisor.faults[n_faults:])  # type: ignore[union-attr]
-        if c.obstacles is not None:
-            st = c.obstacles.status
-            rec.obstacle_stats = {"checks": st.checks, "plans": dict(st.plans), "late": st.late,
-                                  "clouds_mapped": len(st.map_s), "stale_q": st.stale_q,
-                                  "feed_taken": c.clouds.taken if c.clouds else 0,
-                                  "feed_late": c.clouds.late if c.clouds else 0,
-                                  "map_ms_median": float(np.median(st.map_s) * 1e3) if st.map_s else None,
-                                  "check_ms_median": float(np.median(st.check_s) * 1e3) if st.check_s else None}
+        rec.faults = list(c.supervisor.faults[n_faults:])
+        rec.obstacle_stats = _obstacle_stats(c)
     try:  # trace beyond the end, for the oracles' windows
         c.clock.advance(1.0, "the trace after the task")
     except Exception as e:
