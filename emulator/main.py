@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import signal
 import sys
 import threading
@@ -46,6 +47,9 @@ def add_arguments(em: argparse.ArgumentParser) -> None:
     em.add_argument("--hosts", help="comma-separated loopback address of each arm (default 127.0.0.2,127.0.0.3,...)")
     em.add_argument("--control-port", type=int, help="control endpoint port (0 = any, -1 = none)")
     em.add_argument("-q", "--quiet", action="store_true", help="no live status line")
+    em.add_argument("--exit-with-parent", action="store_true",
+                    help="stop when the process that started this one ends (urhil.emulator.process "
+                         "sets it: a test run that dies leaves no cell behind on its addresses)")
     em.add_argument("--record", metavar="FILE.rrd", help="record the cell to a rerun file (viz extra)")
     em.add_argument("--viz", action="store_true", help="live view in a local rerun viewer (viz extra)")
     em.add_argument("--capture", metavar="DIR",
@@ -151,9 +155,13 @@ def status_line(cell: Cell) -> str:
     return " | ".join(parts) + f" | late cycles {getattr(cell.clock, 'late_cycles', 0)}"
 
 
-def serve(cell: Cell, stop: threading.Event, live: bool) -> bool:
-    """Wait for a stop signal while the cell runs; False if the cell loop died first."""
+def serve(cell: Cell, stop: threading.Event, live: bool, parent: int | None = None) -> bool:
+    """Wait for a stop signal (or, with ``parent``, for that process to end: this one is then
+    re-parented) while the cell runs; False if the cell loop died first."""
     while not stop.wait(0.2 if live else 0.5):
+        if parent is not None and os.getppid() != parent:
+            print(f"{PROG}: the process that started this cell ended; stopping", file=sys.stderr)
+            break
         if not cell.alive:
             print(f"{PROG}: the cell loop stopped unexpectedly (see the log above)", file=sys.stderr)
             return False
@@ -169,6 +177,7 @@ def run(args: argparse.Namespace) -> int:
     from urhil.emulator.control_api import ControlServer
 
     t_start = time.perf_counter()
+    parent = os.getppid() if args.exit_with_parent else None
     stop = threading.Event()
     # Before anything listens: a Ctrl-C at any moment after this ends in a clean stop.
     signal.signal(signal.SIGINT, lambda signum, frame: stop.set())
@@ -206,7 +215,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"ready in {(time.perf_counter() - t_start) * 1e3:.0f} ms", flush=True)
     live = sys.stdout.isatty() and not args.quiet
     try:
-        ok = serve(cell, stop, live)
+        ok = serve(cell, stop, live, parent)
     finally:
         if live:
             sys.stdout.write("\n")

@@ -86,7 +86,7 @@ class EmulatorProcess:
 
 
 def start(*args: str, timeout: float = 30.0) -> EmulatorProcess:
-    cmd = [sys.executable, "-m", "urhil.emulator", "--quiet", "--control-port", "0", *args]
+    cmd = [sys.executable, "-m", "urhil.emulator", "--quiet", "--exit-with-parent", "--control-port", "0", *args]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
     lines: list[str] = []

@@ -1,6 +1,6 @@
 """``urhil demo``: the main job on two embedded emulated arms.
 
-Starts ``urhil emulate`` (two UR10e, powered, on a free loopback /24) in its own process, as it
+Starts the emulator (two UR10e, powered, on a free loopback /24) in its own process, as it
 would run beside a real controller; the dual-arm controller (controller/) connects over TCP
 only, moves both arms to the carry start, runs a bimanual carry (the left TCP 0.3 m along +y,
 the right keeping its pose relative to the left), injects a protective stop on the left arm
@@ -12,10 +12,6 @@ are), completes the path and reports.
 from __future__ import annotations
 
 import math
-import os
-import re
-import socket
-import subprocess
 import sys
 import threading
 import time
@@ -24,64 +20,32 @@ import numpy as np
 
 from urhil.controller.dual import DualArmController
 from urhil.controller.hal import make_backend
-from urhil.controller.kinematics import CellKinematics, inv_transform, matrix_to_rotvec
+from urhil.controller.kinematics import CellKinematics
 from urhil.controller.tasks import standard_carry
-from urhil.emulator.control_client import ControlClient
+from urhil.emulator.process import EmulatorProcess, SubnetLease, start
 from urhil.models.cell import dual_cell
+from urhil.scenarios.tasks import relative_errors
 
 
-def _subnet() -> tuple[int, socket.socket]:
-    for n in range(250, 10, -1):  # the top of the range: test runs lease from the bottom
-        s = socket.socket()
-        try:
-            s.bind((f"127.0.{n}.1", 29990))
-            s.listen(1)
-            return n, s
-        except OSError:
-            s.close()
-    raise RuntimeError("no free loopback subnet")
-
-
-def _start_emulator(model: str, hosts: list[str]) -> tuple[subprocess.Popen, dict[str, str], ControlClient]:
-    cmd = [sys.executable, "-m", "urhil.cli", "emulate", "--quiet", "--control-port", "0", "--model", model,
-           "--boot", "running", "--hosts", ",".join(hosts)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
-    assert proc.stdout is not None
-    eps, url = {}, None
-    for line in proc.stdout:
-        if m := re.match(r"arm (\w+): .* at (\S+) ", line):
-            eps[m.group(1)] = m.group(2)
-        if m := re.match(r"control: (\S+)", line):
-            url = m.group(1)
-        if line.startswith("ready in"):
-            break
-    if url is None or len(eps) != 2:
-        proc.kill()
-        raise RuntimeError("the emulator did not start")
-    threading.Thread(target=lambda: [None for _ in proc.stdout], daemon=True).start()  # type: ignore[union-attr]
-    return proc, eps, ControlClient(url)
-
-
-def _rel_errors(ctl: ControlClient, kin: CellKinematics, rel: np.ndarray, spans) -> tuple[np.ndarray, np.ndarray]:
-    dp, dr = [], []
-    for t0, t1 in spans:
-        tl = {round(t, 6): q for t, q in ctl.trace("left", t0) if t <= t1}
-        tr = {round(t, 6): q for t, q in ctl.trace("right", t0) if t <= t1}
-        for t in sorted(set(tl) & set(tr)):
-            e = inv_transform(rel) @ kin.relative_pose(np.concatenate([tl[t], tr[t]]))
-            dp.append(np.linalg.norm(e[:3, 3]))
-            dr.append(np.linalg.norm(matrix_to_rotvec(e[:3, :3])))
-    return np.array(dp), np.array(dr)
+def _errors(emu: EmulatorProcess, kin: CellKinematics, rel: np.ndarray, spans) -> tuple[np.ndarray, np.ndarray]:
+    """Relative pose errors (m, rad) of the physics over controller-time spans of the left arm."""
+    parts = [relative_errors(emu, kin, rel, t0, t1)[1:] for t0, t1 in spans]
+    return (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])) if parts else \
+        (np.array([]), np.array([]))
 
 
 def main(model: str = "ur10e") -> int:
-    n, lock = _subnet()
-    base = 20000 + 16 * (n % 600)
-    proc, eps, ctl = _start_emulator(model, [f"127.0.{n}.2", f"127.0.{n}.3"])
+    lease = SubnetLease.acquire()  # a loopback /24 no other cell (test run, scenario) holds
+    try:
+        emu = start("--model", model, "--boot", "running", "--hosts", f"{lease.host(2)},{lease.host(3)}")
+    except RuntimeError as e:
+        lease.release()
+        print(f"urhil demo: {e}", file=sys.stderr)
+        return 1
+    eps, ctl = emu.endpoints, emu.control
     print(f"urhil demo: two emulated {model.upper()} arms, left at {eps['left']}, right at {eps['right']}")
     kin = CellKinematics(dual_cell(model))
-    bs = [make_backend("own", name, eps[name], index=i, reverse_base=base) for i, name in enumerate(("left", "right"))]
+    bs = [make_backend("own", name, eps[name], index=i, pc_host=lease.host(1)) for i, name in enumerate(("left", "right"))]
     c = DualArmController(bs, kin, emulated=True, auto_unlock=True, record=True)
     try:
         t = time.perf_counter()
@@ -115,14 +79,14 @@ def main(model: str = "ur10e") -> int:
         print(f"  left TCP {np.linalg.norm(t_l[:3, 3] - goal[:3, 3]) * 1e3:.3f} mm from the goal")
         carry_runs = [x for x in res.runs if x.completed and x.label == "carry"]
         spans = [(x.t_ctrl_start, x.t_ctrl_start + x.t_end) for x in carry_runs]
-        dp, dr = _rel_errors(ctl, kin, rel, spans)
+        dp, dr = _errors(emu, kin, rel, spans)
         if len(dp):
             print(f"  relative pose error (physics, carry segments): max {dp.max() * 1e3:.3f} mm, "
                   f"RMS {np.sqrt(np.mean(dp**2)) * 1e3:.3f} mm, max {math.degrees(dr.max()):.4f} deg")
         stopped = [x for x in res.runs if x.fault is not None and x.label == "carry"]
         if stopped:
             t0 = stopped[0].t_ctrl_start + stopped[0].t_end
-            dp_s, _ = _rel_errors(ctl, kin, rel, [(t0, t0 + 1.0)])
+            dp_s, _ = _errors(emu, kin, rel, [(t0, t0 + 1.0)])
             if len(dp_s):
                 print(f"  relative pose through the stop: max {dp_s.max() * 1e3:.3f} mm, at rest {dp_s[-1] * 1e3:.3f} mm; "
                       f"runs: {' -> '.join(x.label for x in res.runs)}")
@@ -138,11 +102,7 @@ def main(model: str = "ur10e") -> int:
         ok = res.completed and bool(res.faults) and bad == 0
     finally:
         c.close()
-        proc.terminate()
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-        lock.close()
+        emu.stop()
+        lease.release()
     print("done" if ok else "FAILED")
     return 0 if ok else 1
