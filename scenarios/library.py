@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from urhil.controller.driver.robot_program import ProgramConfig
 from urhil.emulator.arm.arm import ESTOP_DECEL, STOP_DECEL
-from urhil.emulator.arm.script_host import DEFAULT_STOP_DECEL
+from urhil.emulator.arm.script.moves import DEFAULT_STOP_DECEL
 from urhil.scenarios import oracles as o
 from urhil.scenarios import scene_oracles as so
 from urhil.scenarios.base import Scenario

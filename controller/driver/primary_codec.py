@@ -25,25 +25,34 @@ import struct
 from dataclasses import dataclass, field
 from enum import Enum
 
+from urhil.models.primary import HEADER as _HDR
+from urhil.models.primary import (
+    KEYWORDS,
+    MESSAGE_FORMATS,
+    ROBOT_TYPE_OFFSET,
+    STATE_FORMATS,
+    MessageType,
+    PackageType,
+    StateType,
+)
+from urhil.models.primary import MESSAGE_HEADER as _MSG
+from urhil.models.primary import SUB_HEADER as _SUB
+
 MAX_PACKAGE = 1 << 20
-ROBOT_STATE, ROBOT_MESSAGE = 16, 20
-KEYWORDS = frozenset({"power on", "power off", "set robotmode run", "set unlock protective stop",
-                      "stop program"})
+ROBOT_STATE, ROBOT_MESSAGE = PackageType.ROBOT_STATE, PackageType.ROBOT_MESSAGE
 
 _I32 = struct.Struct(">i")
-_HDR = struct.Struct(">iB")
-_SUB = struct.Struct(">IB")
-_MSG = struct.Struct(">QbB")
-_MODE = struct.Struct(">Q???????bBdd")
-_JOINT = struct.Struct(">dddffffB")
-_POSE = struct.Struct(">6d")
-_POSE2 = struct.Struct(">12d")
-_MASTER = struct.Struct(">IIBBddbbddffffBB")
-_VERSION_TAIL = struct.Struct(">BBii")
-_KEY = struct.Struct(">iiB")
-_ERR = struct.Struct(">iiiII")
-_RTE = struct.Struct(">ii")
-_SAFETY = struct.Struct(">iiBI")
+# The leading fields of each layout the client reads (every version has them).
+_MODE = struct.Struct(">" + STATE_FORMATS[StateType.ROBOT_MODE][:12])  # up to speed scaling
+_JOINT = struct.Struct(">" + STATE_FORMATS[StateType.JOINT][:8])  # one joint
+_POSE = struct.Struct(">6d")  # TCP pose
+_POSE2 = struct.Struct(">" + STATE_FORMATS[StateType.CARTESIAN])  # TCP pose and offset
+_MASTER = struct.Struct(">" + STATE_FORMATS[StateType.MASTERBOARD][:16])  # up to in_reduced_mode
+_VERSION_TAIL = struct.Struct(">" + MESSAGE_FORMATS[MessageType.VERSION])
+_KEY = struct.Struct(">" + MESSAGE_FORMATS[MessageType.KEY])
+_ERR = struct.Struct(">" + MESSAGE_FORMATS[MessageType.ERROR_CODE])
+_RTE = struct.Struct(">" + MESSAGE_FORMATS[MessageType.RUNTIME_EXCEPTION])
+_SAFETY = struct.Struct(">" + MESSAGE_FORMATS[MessageType.SAFETY_MODE])
 
 
 class State(Enum):
@@ -147,16 +156,16 @@ def decode_robot_state(body: bytes) -> RobotState:
             break
         p = bytes(body[pos + 5:pos + size])
         pos += size
-        if sub == 0 and (m := _robot_mode(p)) is not None:
+        if sub == StateType.ROBOT_MODE and (m := _robot_mode(p)) is not None:
             st.robot_mode = m
-        elif sub == 1 and (j := _joints(p)) is not None:
+        elif sub == StateType.JOINT and (j := _joints(p)) is not None:
             st.joints = j
-        elif sub == 4 and (c := _cartesian(p)) is not None:
+        elif sub == StateType.CARTESIAN and (c := _cartesian(p)) is not None:
             st.cartesian = c
-        elif sub == 3 and (mb := _masterboard(p)) is not None:
+        elif sub == StateType.MASTERBOARD and (mb := _masterboard(p)) is not None:
             st.masterboard = mb
-        elif sub == 6 and len(p) >= 436:
-            st.robot_type = _I32.unpack_from(p, 432)[0]
+        elif sub == StateType.CONFIGURATION and len(p) >= ROBOT_TYPE_OFFSET + _I32.size:
+            st.robot_type = _I32.unpack_from(p, ROBOT_TYPE_OFFSET)[0]
         else:
             st.raw[sub] = p
     return st
@@ -259,26 +268,26 @@ def decode_robot_message(body: bytes) -> Message:
     ts, src, sub = _MSG.unpack_from(body)
     p = body[_MSG.size:]
     try:
-        if sub == 3:
+        if sub == MessageType.VERSION:
             n = p[0]
             if n > 127:  # int8 name length
                 raise IndexError
             major, minor, bugfix, build = _VERSION_TAIL.unpack_from(p, 1 + n)
             return VersionMessage(ts, src, _s(p[1:1 + n]), major, minor, bugfix, build, _s(p[1 + n + 10:]))
-        if sub == 0:
+        if sub == MessageType.TEXT:
             return TextMessage(ts, src, _s(p))
-        if sub == 7:
+        if sub == MessageType.KEY:
             code, arg, n = _KEY.unpack_from(p)
             if len(p) < _KEY.size + n:
                 raise IndexError
             return KeyMessage(ts, src, code, arg, _s(p[9:9 + n]), _s(p[9 + n:]))
-        if sub == 6:
+        if sub == MessageType.ERROR_CODE:
             code, arg, level, dtype, data = _ERR.unpack_from(p)
             return ErrorCode(ts, src, code, arg, level, dtype, data, _s(p[_ERR.size:]))
-        if sub == 10:
+        if sub == MessageType.RUNTIME_EXCEPTION:
             line, col = _RTE.unpack_from(p)
             return RuntimeException(ts, src, line, col, _s(p[_RTE.size:]))
-        if sub == 5:
+        if sub == MessageType.SAFETY_MODE:
             code, arg, mode, dtype = _SAFETY.unpack_from(p)
             return SafetyModeMessage(ts, src, code, arg, mode, dtype)
     except (struct.error, IndexError):

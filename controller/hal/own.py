@@ -27,18 +27,27 @@ import numpy as np
 from urhil.controller.driver import ArmDriver, DashboardError, ReverseError, ReversePorts, Sample
 from urhil.controller.driver.rtde_codec import TextMessage
 from urhil.controller.hal.base import (
-    LOCKSTEP_FIELD,
     ArmState,
     Array,
     HalError,
+    LinkCallback,
     LinkStatus,
     StateCallback,
     rate_of,
 )
+from urhil.models.lockstep import LOCKSTEP_FIELD, parse_tick
+from urhil.models.series import E_SERIES_CYCLE_S, cycle_s
 
-TICK_SOURCE = "urhil-lockstep"  # the emulator's lockstep tick (emulator/services/rtde.py)
 OUTPUTS = ("timestamp", "actual_q", "actual_qd", "target_q", "robot_mode", "safety_mode", "runtime_state",
            "safety_status_bits", "speed_scaling", "target_speed_fraction")
+
+
+def _number(values: dict[str, object], key: str) -> float:
+    """A scalar field of an output package (OUTPUTS: INT32, UINT32 or DOUBLE on the wire)."""
+    v = values[key]
+    if not isinstance(v, int | float):
+        raise HalError(f"RTDE field {key}: a number expected, got {v!r}")
+    return v
 
 
 class OwnBackend:
@@ -56,13 +65,13 @@ class OwnBackend:
             self.driver.rtde.reconnect = False  # relink(), at a cycle the controller chooses
             self.driver.reverse.keepalive_thread = False  # keepalive(), on controller time
         self.driver.rtde.on_connection = self._on_connection
-        self.period = 0.002
+        self.period = E_SERIES_CYCLE_S
         self.auto_ack = True
         self.ack_until = float("inf")  # lockstep: auto_ack leaves states from this controller time unanswered
         self._latest: ArmState | None = None
         self._arrivals: deque[float] = deque(maxlen=600)
         self._listener: StateCallback | None = None
-        self._link_listener = None
+        self._link_listener: LinkCallback | None = None
         self._ack_lock = threading.Lock()
         self._acked = 0
         self.cycles = 0  # lockstep: cycle ends seen (states and ticks)
@@ -75,7 +84,7 @@ class OwnBackend:
     def connect(self) -> None:
         self.driver.connect()
         v = self.driver.rtde.version
-        self.period = 0.002 if v is None or v.major >= 5 else 0.008
+        self.period = cycle_s(v.major) if v is not None else E_SERIES_CYCLE_S
 
     def close(self) -> None:
         self.driver.close()
@@ -103,7 +112,7 @@ class OwnBackend:
 
     # -- state --------------------------------------------------------------------------------------
 
-    def set_listener(self, fn: StateCallback | None, link: object = None) -> None:
+    def set_listener(self, fn: StateCallback | None, link: LinkCallback | None = None) -> None:
         self._listener = fn
         self._link_listener = link
 
@@ -111,16 +120,16 @@ class OwnBackend:
         if up:
             self.cycle_t = float("-inf")  # a new connection (a restarted arm's clock starts again)
         fn = self._link_listener
-        if callable(fn):
+        if fn is not None:
             fn(self.name, up)
 
     def _on_sample(self, s: Sample) -> None:
         v = s.values
         st = ArmState(self.name, s.seq, s.timestamp or 0.0, s.arrival_ns * 1e-9,
                       np.array(v["actual_q"]), np.array(v["actual_qd"]), np.array(v["target_q"]),
-                      int(v["robot_mode"]), int(v["safety_mode"]), int(v["runtime_state"]),  # type: ignore[call-overload]
-                      int(v["safety_status_bits"]), float(v["speed_scaling"]),  # type: ignore[arg-type]
-                      float(v["target_speed_fraction"]))  # type: ignore[arg-type]
+                      int(_number(v, "robot_mode")), int(_number(v, "safety_mode")), int(_number(v, "runtime_state")),
+                      int(_number(v, "safety_status_bits")), float(_number(v, "speed_scaling")),
+                      float(_number(v, "target_speed_fraction")))
         self._latest = st
         self._arrivals.append(st.t_host)
         fn = self._listener
@@ -130,13 +139,9 @@ class OwnBackend:
             self._cycle_end(st.t_ctrl, True)
 
     def _on_text(self, ev: TextMessage) -> None:
-        if ev.source == TICK_SOURCE and ev.message.startswith("tick "):
-            try:
-                t = float(ev.message[5:])
-            except ValueError:
-                return
-            if t > self.cycle_t:
-                self._cycle_end(t, False)
+        t = parse_tick(ev.source, ev.message)
+        if t is not None and t > self.cycle_t:
+            self._cycle_end(t, False)
 
     def _cycle_end(self, t: float, with_state: bool) -> None:
         self.cycle_t, self.cycle_state = t, with_state

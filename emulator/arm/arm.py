@@ -14,9 +14,9 @@ keywords, programs, RTDE inputs) arrive as method calls between cycles, on the c
 from __future__ import annotations
 
 import logging
-import math
 import os
 from dataclasses import dataclass, field
+from typing import Protocol, cast
 
 import numpy as np
 from urhil.emulator.arm import motion
@@ -30,16 +30,25 @@ from urhil.emulator.arm.messages import (
 )
 from urhil.emulator.arm.modes import ErrorCode, Event, ModeMachine, Notice, Refused, SafetyChanged
 from urhil.emulator.arm.program import Program, ProgramSlot
-from urhil.emulator.arm.status import ArmStatus
+from urhil.emulator.arm.status import ZERO6, ArmStatus, IOState, Registers, Vec6
+from urhil.emulator.urscript.sockets import ScriptSockets
 from urhil.emulator.version import SoftwareVersion
 from urhil.models.kinematics import matrix_to_pose
+from urhil.models.params import HOME_Q
 
 log = logging.getLogger(__name__)
 
-HOME_Q = (0.0, -math.pi / 2, math.pi / 2, -math.pi / 2, -math.pi / 2, 0.0)
 STOP_DECEL = 8.0  # rad/s², leading joint, protective (category 2) and program stops
 ESTOP_DECEL = 15.0  # rad/s², category 1 stop before power is cut
 TORQUE_CONSTANT = (0.125, 0.125, 0.125, 0.092, 0.092, 0.092)  # Nm per A [U: plausible, not UR data]
+
+
+class ScriptHost(Protocol):
+    """What the arm and the cell need of the interpreter's arm side (emulator.arm.script.ArmHost)."""
+
+    sockets: ScriptSockets
+
+    def on_rtde_input(self, values: dict) -> None: ...
 
 
 @dataclass
@@ -57,7 +66,7 @@ class ArmConfig:
 
     @property
     def step_ns(self) -> int:
-        return 2_000_000 if self.version.is_e_series else 8_000_000
+        return self.version.cycle_ns
 
 
 class EmulatedArm:
@@ -70,11 +79,11 @@ class EmulatedArm:
         self.status = ArmStatus(name=config.name, version=config.version,
                                 robot_type=params.robot_type, serial_number=config.serial_number,
                                 step_time=self.step_time)
-        self.modes = ModeMachine(power_on_delay=config.power_on_delay,
-                                 brake_release_delay=config.brake_release_delay)
+        self._modes = ModeMachine(power_on_delay=config.power_on_delay,
+                                  brake_release_delay=config.brake_release_delay)
         self.slot = ProgramSlot()
         self.outbox: list[Stamped] = []
-        self.script_host = None  # set by emulator.arm.script_host.install_interpreter
+        self.script_host: ScriptHost | None = None  # set by emulator.arm.script.install_interpreter
         self.remote_control = True
         self.operational_mode: str | None = None
         self.user_role = "PROGRAMMER"
@@ -88,22 +97,29 @@ class EmulatedArm:
         self.ref = motion.Reference(q0.copy(), np.zeros(6), np.zeros(6))
         self._last_status_tick = -1
         if config.boot == "running":
-            self.modes.robot_mode = RobotMode.RUNNING
+            self._notices(self._modes.boot_running(self.now))
+
+    @property
+    def modes(self) -> ModeMachine:
+        """The robot-mode / safety-mode machine; modes change only through its events."""
+        return self._modes
 
     # ----------------------------------------------------------------------------------------
     # cycle
     def control(self, tick: int, now: float) -> None:
         self.now = now
-        self._notices(self.modes.tick(now))
+        modes = self._modes
+        self._notices(modes.tick(now))
         self.slot.step(settled=self._at_rest())
         self._drain_slot()
-        if not self.modes.can_move and not isinstance(self._gen, (motion.Stop, motion.Hold)):
-            decel = ESTOP_DECEL if not self.modes.powered else STOP_DECEL
+        can_move, powered = modes.can_move, modes.powered  # as the program's frame left them
+        if not can_move and not isinstance(self._gen, (motion.Stop, motion.Hold)):
+            decel = ESTOP_DECEL if not powered else STOP_DECEL
             self._gen = motion.Stop(self.ref.q, self.ref.qd, decel)
         # Speed scaling stretches a motion in time; a stop decelerates in real time.
-        scale = self.status.speed_slider * self.status.speed_fraction_limit if self.modes.can_move else 1.0
+        scale = self.status.speed_slider * self.status.speed_fraction_limit if can_move else 1.0
         ref, done = self._gen.step(self.step_time * scale)
-        if done and not self.modes.can_move and self.modes.powered:
+        if done and not can_move and powered:
             # Stopped by safety: hold where the joints are, re-latched every cycle, so an arm
             # pressed against an obstacle relaxes instead of keeping up the clamping force.
             q = self.physics.q(self.name)
@@ -112,7 +128,7 @@ class EmulatedArm:
         # A generator's rates are per unit of its (scaled) time: per second of the cell's, x scale.
         qd = np.clip(ref.qd * scale, -self._vel_max, self._vel_max)
         self.ref = motion.Reference(ref.q, qd, ref.qdd * (scale * scale))
-        if self.modes.powered and self.modes.robot_mode == RobotMode.RUNNING:
+        if modes.robot_mode == RobotMode.RUNNING:
             self.physics.set_servo(self.name, self.ref.q, self.ref.qd)
         else:  # brakes engaged: hold where the joints are
             q = self.physics.q(self.name)
@@ -123,7 +139,7 @@ class EmulatedArm:
     def sense(self, tick: int, now: float) -> None:
         self.now = now
         q = self.physics.q(self.name)
-        if self.modes.can_move:
+        if self._modes.can_move:
             over = (q < self._pos_lo) | (q > self._pos_hi)
             if over.any():
                 j = int(np.argmax(over))
@@ -209,6 +225,22 @@ class EmulatedArm:
         self.slot.stop()
         self.event(Event.RESTART_SAFETY)
 
+    def restart(self) -> None:
+        """A controller restart: program stopped, modes as booted (``config.boot``), the arm held
+        where it is, registers, I/O, speed slider and loaded program reset, no queued messages."""
+        self.slot.stop()
+        self.slot = ProgramSlot(engine=self.slot.engine)
+        self.event(Event.CONTROLLER_BOOT)
+        if self.config.boot == "running":
+            self._notices(self._modes.boot_running(self.now))
+        q = self.physics.q(self.name)
+        self._gen = motion.Hold(q)
+        self.ref = motion.Reference(q.copy(), np.zeros(6), np.zeros(6))
+        s = self.status
+        s.registers, s.io = Registers(), IOState()
+        s.speed_slider, s.loaded_program, s.external_force_torque = 1.0, None, ZERO6
+        self.outbox.clear()
+
     def shutdown(self) -> None:
         self.power_off()
 
@@ -283,7 +315,7 @@ class EmulatedArm:
         """Hook for input side effects beyond registers and I/O (watchdogs, external F/T)."""
         ft = values.get("external_force_torque")
         if ft is not None:
-            self.status.external_force_torque = tuple(float(x) for x in ft)
+            self.status.external_force_torque = cast(Vec6, tuple(float(x) for x in ft))
         if self.script_host is not None:
             self.script_host.on_rtde_input(values)  # watchdogs
 
@@ -337,16 +369,17 @@ class EmulatedArm:
         s.qdd_target = tuple(self.ref.qdd.tolist())
         s.torque_actual = tuple(tau.tolist())
         s.moment_target = s.torque_actual
-        powered = self.modes.powered
-        cur = tuple(t / k for t, k in zip(s.torque_actual, TORQUE_CONSTANT, strict=True)) if powered \
-            else (0.0,) * 6
+        modes = self._modes
+        powered = modes.powered
+        cur = cast(Vec6, tuple(t / k for t, k in zip(s.torque_actual, TORQUE_CONSTANT, strict=True))) \
+            if powered else ZERO6
         s.current_actual = s.current_target = s.current_window = s.joint_control_output = cur
         s.joint_voltage = (48.0,) * 6 if powered else (0.0,) * 6
-        mode = self.modes.robot_mode
+        mode = modes.robot_mode
         jm = (JointMode.RUNNING if mode == RobotMode.RUNNING else
               JointMode.IDLE if mode in (RobotMode.IDLE, RobotMode.POWER_ON) else JointMode.POWER_OFF)
         s.joint_modes = (int(jm),) * 6
-        pose = tuple(matrix_to_pose(ph.tool0_in_base(self.name)))
+        pose = cast(Vec6, tuple(matrix_to_pose(ph.tool0_in_base(self.name))))
         s.tcp_pose_actual = pose
         s.flange_pose_actual = pose
         s.tcp_pose_target = pose
@@ -357,16 +390,16 @@ class EmulatedArm:
         s.tcp_force_scalar = float(np.linalg.norm(wrench[:3]))
         s.momentum = 0.0
         s.robot_mode = mode
-        s.safety_mode = self.modes.safety_mode
-        s.safety_status = self.modes.safety_mode
+        safety = modes.safety_mode
+        s.safety_mode = s.safety_status = safety
         s.is_power_on = powered
         s.robot_voltage = 48.0 if powered else 0.0
         s.robot_current = (0.4 + sum(abs(x) for x in cur) * 0.05) if powered else 0.0
-        s.is_emergency_stopped = self.modes.safety_mode in (
+        s.is_emergency_stopped = safety in (
             SafetyMode.ROBOT_EMERGENCY_STOP, SafetyMode.SYSTEM_EMERGENCY_STOP)
-        s.is_protective_stopped = self.modes.safety_mode == SafetyMode.PROTECTIVE_STOP
+        s.is_protective_stopped = safety == SafetyMode.PROTECTIVE_STOP
         s.runtime_state = self.slot.state
         s.is_program_running = self.slot.running
         s.is_program_paused = self.slot.paused
-        s.speed_scaling = 1.0 if self.modes.can_move else 0.0
+        s.speed_scaling = 1.0 if modes.can_move else 0.0
 

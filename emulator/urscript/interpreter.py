@@ -32,16 +32,16 @@ from urhil.emulator.arm.messages import RobotMessage, RuntimeExceptionMessage
 from urhil.emulator.arm.program import Program
 from urhil.emulator.urscript import ast
 from urhil.emulator.urscript.builtins import KNOWN_UNSUPPORTED
-from urhil.emulator.urscript.compiler import (
+from urhil.emulator.urscript.compiled import (
     SUSPEND,
     Builtin,
     CompiledProgram,
     FunctionInfo,
     Halt,
     ThreadKilled,
-    compile_program,
     runaway_error,
 )
+from urhil.emulator.urscript.compiler import compile_program
 from urhil.emulator.urscript.errors import CompileError, ScriptRuntimeError
 from urhil.emulator.urscript.parser import parse
 from urhil.emulator.urscript.values import Value
@@ -153,7 +153,7 @@ class Scheduler:
                 self.crit_owner, self.crit_depth = None, 0
 
     # -- frames -----------------------------------------------------------------------------
-    def frame(self) -> bool:  # noqa: C901 - to split (#11)
+    def frame(self) -> bool:
         """Run one frame; True once the program has ended."""
         if self.ended:
             return True
@@ -170,31 +170,11 @@ class Scheduler:
             self.ops = 0
             try:
                 r = t.gen.send(None)
-            except StopIteration:
-                self._finished(t)
-                any_done = True
-                if t is self.main:
+            except BaseException as e:  # the thread's end: _stopped tells which (or re-raises)
+                if self._stopped(t, e) or t is self.main:
                     return self._end()
-                continue
-            except ThreadKilled:
-                self._finished(t)
                 any_done = True
-                if t is self.main:
-                    return self._end()
                 continue
-            except Halt:
-                return self._end()
-            except ScriptRuntimeError as e:
-                self.report(e)
-                return self._end()
-            except RecursionError:
-                self.report(ScriptRuntimeError(t.where.line, t.where.col, "Call depth exceeded"))
-                return self._end()
-            except Exception as e:
-                log.exception("urscript: internal error in thread %s", t.name)
-                self.report(ScriptRuntimeError(t.where.line, t.where.col,
-                                               f"urhil internal error: {type(e).__name__}: {e}"))
-                return self._end()
             if r is SUSPEND:
                 t.starved += 1
                 if t.starved >= self.runaway_frames:
@@ -206,6 +186,19 @@ class Scheduler:
         if any_done:
             self.threads = [t for t in self.threads if not t.done]
         return False
+
+    def _stopped(self, t: ScriptThread, e: BaseException) -> bool:
+        """Thread ``t`` raised ``e``: False if it finished (returned or killed itself), True if
+        the program ends (halt, a runtime error); anything else is not the program's and goes on."""
+        if isinstance(e, StopIteration | ThreadKilled):
+            self._finished(t)
+            return False
+        if isinstance(e, Halt):
+            return True
+        if isinstance(e, Exception):
+            self.report(_runtime_error(t, e))
+            return True
+        raise e
 
     def _finished(self, t: ScriptThread) -> None:
         t.done = True
@@ -242,6 +235,16 @@ class Scheduler:
         self.threads = []
         self.current = None
         self.crit_owner, self.crit_depth = None, 0
+
+
+def _runtime_error(t: ScriptThread, e: Exception) -> ScriptRuntimeError:
+    """The runtime error a failure in thread ``t`` reports (called in the except block)."""
+    if isinstance(e, ScriptRuntimeError):
+        return e
+    if isinstance(e, RecursionError):
+        return ScriptRuntimeError(t.where.line, t.where.col, "Call depth exceeded")
+    log.exception("urscript: internal error in thread %s", t.name)
+    return ScriptRuntimeError(t.where.line, t.where.col, f"urhil internal error: {type(e).__name__}: {e}")
 
 
 def exception_message(e: CompileError | ScriptRuntimeError) -> RuntimeExceptionMessage:

@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from urhil.models.params import HOME_Q
 
 from tests.integration.controller_cell import free_port_base
-from urhil.cli.control import HOME
 
 
 def cell_file(tmp_path: Path, emu, backend: str = "own", clock: str = "realtime") -> Path:
@@ -73,7 +73,7 @@ def test_control_home_then_carry(start_emulator, tmp_path) -> None:
     assert r.returncode == 0 and "home: done" in r.stdout
     for arm in ("left", "right"):
         q = emu.control.trace(arm)[-1][1]
-        assert np.allclose(q, HOME, atol=1e-4), f"{arm} not at home: {q}"
+        assert np.allclose(q, HOME_Q, atol=1e-4), f"{arm} not at home: {q}"
     r = urhil("control", "--config", cfg, "carry", "--speed", "0.2")
     print(r.stdout, r.stderr[-2000:])
     assert r.returncode == 0 and "carry: done after 0 recoveries" in r.stdout  # lockstep: no late state

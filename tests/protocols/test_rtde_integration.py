@@ -1,7 +1,8 @@
 """End to end: SDU ur_rtde 1.6.5 against RTDEServerSession behind a throwaway loopback server.
 
-The server (selectors, one thread) listens on 127.0.0.9 (ur_rtde cannot choose ports, only the
-host). ur_rtde's bindings hold the GIL while they block, so each client runs in a subprocess.
+The server (selectors, one thread) listens on an address of a leased loopback /24 (ur_rtde
+cannot choose ports, only the host). ur_rtde's bindings hold the GIL while they block, so each
+client runs in a subprocess.
 """
 
 from __future__ import annotations
@@ -20,13 +21,19 @@ import pytest
 from urhil.emulator.arm.enums import RuntimeState
 from urhil.emulator.arm.rtde_inputs import apply_inputs
 from urhil.emulator.arm.status import ArmStatus
+from urhil.emulator.process import SubnetLease
 from urhil.emulator.protocols.rtde import InputClaims, InputsReceived, RTDEServerSession
 from urhil.emulator.protocols.rtde_fields import RTDEFieldCatalogue
 from urhil.emulator.version import CB3_DEFAULT, E_SERIES_DEFAULT, SoftwareVersion
 
+from tests.integration.wait import until
+
 pytestmark = pytest.mark.integration
 
-HOST = "127.0.0.9"
+# A loopback /24 of this process's own, held while it lives (two suites at once never share the
+# fixed UR ports; a fixed 127.0.0.9 made the second one skip).
+_LEASE = SubnetLease.acquire()
+HOST = _LEASE.host(9)
 T0 = 100.0  # controller uptime at tick 0
 
 
@@ -143,9 +150,12 @@ def run_client(code: str) -> dict:
 RECEIVE = f"""
 import json, time, rtde_receive
 r = rtde_receive.RTDEReceiveInterface({HOST!r}, 500.0)
-samples = []
-for _ in range(40):
-    samples.append((r.getTimestamp(), r.getActualQ()))
+samples, end = [], time.monotonic() + 60
+while (len(samples) < 40 or samples[-1][0] - samples[0][0] <= 0.1) and time.monotonic() < end:
+    # Two getters are two reads of the newest package: keep a pair only if none arrived between.
+    t0, q, t1 = r.getTimestamp(), r.getActualQ(), r.getTimestamp()
+    if t0 == t1:
+        samples.append((t0, q))  # until 0.1 s of ticks went by, however slowly
     time.sleep(0.005)
 r.disconnect()
 print(json.dumps({{"samples": samples}}))
@@ -176,7 +186,7 @@ print(json.dumps({{"ok": ok}}))
 def test_io_interface_inputs_reach_the_status_without_start() -> None:
     with LoopbackController(E_SERIES_DEFAULT).running() as ctrl:
         assert run_client(IO)["ok"] == [True, True, True]
-        time.sleep(0.05)
+        until(lambda: ctrl.status.registers.input_int[18] == 5, 60, "the last input applied")
     assert ctrl.status.io.digital_out == 0b10
     assert ctrl.status.speed_slider == 0.5
     assert ctrl.status.registers.input_int[18] == 5

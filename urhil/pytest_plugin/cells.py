@@ -13,6 +13,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,9 +25,10 @@ import yaml
 from urhil.emulator.control_client import ControlClient, ControlError
 from urhil.emulator.faults.spec import NETWORK
 from urhil.emulator.process import EmulatorProcess, SubnetLease, start
+from urhil.models.cell import DUAL_BASES
 
 ARM_NAMES = ("left", "right")
-BASES = {"left": [-0.5, 0.0, 0.0], "right": [0.5, 0.0, 0.0]}
+BASES = {name: list(xyz) for name, xyz in DUAL_BASES.items()}
 # Network-level fault kinds: the only ones a fault proxy can put in front of a real arm.
 NETWORK_KINDS = NETWORK
 
@@ -53,7 +55,7 @@ class UrCell:
     _faults: UrFaults | None = None
     _tmpdirs: list[Path] = field(default_factory=list)
     workdir: Path | None = None  # emulated cells: where the recording is written while it runs
-    evidence_dir: Path | None = None  # set when a test failed: close() completes it
+    evidence_dirs: list[Path] = field(default_factory=list)  # of the tests that failed: close() completes them
 
     @property
     def emulated(self) -> bool:
@@ -88,15 +90,20 @@ class UrCell:
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         url = None
         assert proc.stdout is not None
-        deadline = time.monotonic() + 20
+        said: list[str] = []
+        deadline = time.monotonic() + 60
         for line in proc.stdout:
+            said.append(line)
             if m := re.match(r"control: (\S+)", line):
                 url = m.group(1)
             if line.strip() == "ready" or time.monotonic() > deadline:
                 break
         if url is None:
             proc.kill()
-            raise RuntimeError(f"fault proxy for {arm} did not start")
+            raise RuntimeError(f"fault proxy for {arm} did not start:\n" + "".join(said))
+        # Read on what it says: a pipe nobody reads fills up, and a proxy blocked writing its log
+        # neither relays nor stops.
+        threading.Thread(target=proc.stdout.read, daemon=True).start()
         client = ControlClient(url)
         self._proxies[arm] = (proc, client)
         a.upstream, a.host = a.host, listen
@@ -127,7 +134,7 @@ class UrCell:
                 pass
         if self.emulator is not None:
             (directory / "emulator.log").write_text("".join(self.emulator.lines))
-        self.evidence_dir = directory
+        self.evidence_dirs.append(directory)
         return directory
 
     def close(self) -> None:
@@ -141,8 +148,9 @@ class UrCell:
             self.emulator.stop()  # the emulator writes its recording as it stops
         if self.workdir is not None:
             rrd = self.workdir / "cell.rrd"
-            if self.evidence_dir is not None and rrd.exists():
-                shutil.copy(rrd, self.evidence_dir / "cell.rrd")
+            if rrd.exists():
+                for directory in self.evidence_dirs:
+                    shutil.copy(rrd, directory / "cell.rrd")
             shutil.rmtree(self.workdir, ignore_errors=True)
         for d in self._tmpdirs:
             shutil.rmtree(d, ignore_errors=True)
