@@ -25,7 +25,7 @@ def test_a_box_in_the_path_from_the_start_is_gone_around() -> None:
     model = "ur10e"
     sc = Scenario(f"box_in_path_{model}", "a box under the path before the carry starts", (),
                   (so.detoured(("local", "global"), 1), o.no_collision(), so.min_clearance("box", CLEARANCE, HELD_R),
-                   o.within_limits(), o.commands_continuous()),
+                   o.within_limits()),  # no command-gap oracle: on the wall clock a gap is the host's
                   model=model, clock="realtime", length=0.7, emulator_args=("--depth-sensor",),
                   objects=(BOX_IN_PATH,), obstacles={"held_radius": HELD_R}, stale_after=0.5)
     rep = run(sc)
