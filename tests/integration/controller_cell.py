@@ -22,6 +22,13 @@ MODELS = ["ur10e", "ur10"]
 # program's 100 ms read timeout (its socket closes: control_link, the program stopped, or a
 # command that no longer reaches it).
 TIMING_FAULTS = {"stale", "program", "control_link", "command"}
+# s: the supervisor's stale limit in the real-time smoke tests. A host stall of 250 ms makes the
+# emulator re-anchor its cycle grid (emulator/clock.py): its controller time then runs that much
+# behind the host's, and the controller's clock estimate (a lower envelope over 4 s of states)
+# shows every state that much late until its window forgets the old offset. With a stale limit of
+# 0.25 s that is a stale fault on every run for seconds (seen: 20 recoveries in a row, each state
+# 250.3-251.5 ms "old", beside two busy processes). Not what these tests look at.
+SMOKE_STALE_AFTER = 1.0
 
 
 def all_within_limits(c: DualArmController) -> None:

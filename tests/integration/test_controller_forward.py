@@ -17,6 +17,7 @@ from urhil.controller.motion import check
 from urhil.emulator.arm.motion import ServoJ
 
 from tests.integration.controller_cell import (
+    SMOKE_STALE_AFTER,
     TIMING_FAULTS,
     carry_with_fault,
     controller_for,
@@ -28,8 +29,8 @@ from tests.integration.controller_cell import (
 def forwarded(start_emulator, model: str):
     """An emulated cell, a forwarding controller on it, and every state its backends deliver."""
     emu = start_emulator("--model", model, "--boot", "running")
-    # stale_after: a shared, loaded host delays packages by 40 ms+ now and then (not tested here)
-    c = controller_for(emu, model, execution="forward", stale_after=0.25)
+    # stale_after: see SMOKE_STALE_AFTER (a loaded host's stalls are not what this tests)
+    c = controller_for(emu, model, execution="forward", stale_after=SMOKE_STALE_AFTER)
     states: list[ArmState] = []
     for b in c.backends:
         b.set_listener(lambda st: (states.append(st), c.sync.on_state(st)), c.sync.on_link)  # type: ignore[call-arg]

@@ -10,12 +10,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from tests.integration.controller_cell import TIMING_FAULTS, all_within_limits, controller_for, standard_carry
+from tests.integration.controller_cell import (
+    SMOKE_STALE_AFTER,
+    TIMING_FAULTS,
+    all_within_limits,
+    controller_for,
+    standard_carry,
+)
 
 
 def test_real_time_carry_completes(start_emulator) -> None:
     emu = start_emulator("--model", "ur10e", "--boot", "running")
-    c = controller_for(emu, "ur10e", stale_after=0.25)  # a host stall of 40 ms+ is no finding here
+    c = controller_for(emu, "ur10e", stale_after=SMOKE_STALE_AFTER)
     c.connect()
     try:
         task = standard_carry(c.kin)

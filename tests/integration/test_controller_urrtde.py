@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from tests.integration.controller_cell import (
+    SMOKE_STALE_AFTER,
     TIMING_FAULTS,
     all_within_limits,
     carry_with_fault,
@@ -29,7 +30,7 @@ STOP_KINDS = {"protective_stop", "control_link", "program", "command"}
 
 def test_carry_with_a_protective_stop_on_ur_rtde(start_emulator) -> None:
     emu = start_emulator("--model", "ur10e", "--boot", "running")
-    c = controller_for(emu, "ur10e", backend="ur_rtde", stale_after=0.25)
+    c = controller_for(emu, "ur10e", backend="ur_rtde", stale_after=SMOKE_STALE_AFTER)
     assert {b.kind for b in c.backends} == {"ur_rtde"}
     c.connect()
     try:
