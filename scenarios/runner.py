@@ -25,11 +25,12 @@ from urhil.controller.dual import DualArmController
 from urhil.controller.hal import HalError, make_backend
 from urhil.controller.kinematics import CellKinematics
 from urhil.controller.supervisor import RecoveryError
+from urhil.controller.tasks import CarryTask, standard_carry
 from urhil.emulator.process import EmulatorProcess, SubnetLease, start
 from urhil.models.cell import dual_cell
 from urhil.scenarios.base import RunRecord, Scenario
 from urhil.scenarios.library import get
-from urhil.scenarios.tasks import collision_goal, standard_carry
+from urhil.scenarios.tasks import collision_goal
 
 log = logging.getLogger(__name__)
 ARMS = ("left", "right")
@@ -55,24 +56,26 @@ def _obstacle_parts(sc: Scenario, lease: SubnetLease, clock: str) -> dict[str, A
                                                   latency=ob.latency), "obstacle_wait": ob.wait}
 
 
-def _cell_file(sc: Scenario, lease: SubnetLease) -> str:
-    """A cell file with the scenario's objects (there from the first cycle: no world rebuild while
-    a lockstep cell runs freely before the controller connects)."""
+def _cell_file(sc: Scenario, lease: SubnetLease, task: CarryTask) -> str:
+    """A cell file: both arms booted at the task's start (the joint move there is set-up, not
+    what a scenario tests, and cost a third of a scenario's time), the scenario's objects there
+    from the first cycle (no world rebuild while a lockstep cell runs freely before the
+    controller connects)."""
     import os
     import tempfile
 
     import yaml
 
+    arms = [{"host": lease.host(2 + i), "initial_q": [float(v) for v in task.q_start[6 * i:6 * i + 6]]}
+            for i in range(len(ARMS))]
     fd, path = tempfile.mkstemp(prefix="urhil-scenario-", suffix=".yaml")
     with os.fdopen(fd, "w") as f:
-        yaml.safe_dump({"arms": [{"host": lease.host(2)}, {"host": lease.host(3)}],
-                        "objects": [dict(o) for o in sc.objects]}, f)
+        yaml.safe_dump({"arms": arms, "objects": [dict(o) for o in sc.objects]}, f)
     return path
 
 
-def _controller(emu: EmulatorProcess, lease: SubnetLease, sc: Scenario, clock: str,
+def _controller(emu: EmulatorProcess, lease: SubnetLease, sc: Scenario, clock: str, kin: CellKinematics,
                 kw: dict[str, Any] | None = None) -> DualArmController:
-    kin = CellKinematics(dual_cell(sc.model))
     ls = clock == "lockstep"
     bs = [make_backend("own", name, emu.endpoints[name], index=i, pc_host=lease.host(1), lockstep=ls)
           for i, name in enumerate(ARMS)]
@@ -202,9 +205,10 @@ def execute(sc: Scenario, seed: int = 0, record: str | None = None, viz: bool = 
     """Run ``sc`` and return its record (the emulator is stopped before this returns)."""
     clock = clock or sc.clock
     lease = SubnetLease.acquire()
-    cell_file = _cell_file(sc, lease) if sc.objects else None
-    where = ["--config", cell_file] if cell_file else ["--hosts", f"{lease.host(2)},{lease.host(3)}"]
-    args = ["--model", sc.model, "--boot", "running", "--clock", clock, *where, *sc.emulator_args]
+    kin = CellKinematics(dual_cell(sc.model))
+    task = standard_carry(kin, sc.length)
+    cell_file = _cell_file(sc, lease, task)
+    args = ["--model", sc.model, "--boot", "running", "--clock", clock, "--config", cell_file, *sc.emulator_args]
     if clock == "lockstep" and sc.obstacles:  # a global replan inside one held cycle takes 1.5-2 s here
         args += ["--lockstep-stall", str(LOCKSTEP_STALL)]
     if record:
@@ -217,8 +221,8 @@ def execute(sc: Scenario, seed: int = 0, record: str | None = None, viz: bool = 
         obstacle_kw = _obstacle_parts(sc, lease, clock)
         emu = start(*args)
         emu.control.set_fault_seed(seed)
-        c = _controller(emu, lease, sc, clock, obstacle_kw)
-        rec = RunRecord(sc, seed, c, standard_carry(c.kin, sc.length), clock)
+        c = _controller(emu, lease, sc, clock, kin, obstacle_kw)
+        rec = RunRecord(sc, seed, c, task, clock)
         _observe(c, rec)
         c.connect()
         _run_task(sc, emu, c, rec)
@@ -236,10 +240,9 @@ def execute(sc: Scenario, seed: int = 0, record: str | None = None, viz: bool = 
                 pass
         if emu is not None:
             emu.stop()
-        if cell_file is not None:
-            import os
+        import os
 
-            os.unlink(cell_file)
+        os.unlink(cell_file)
         lease.release()
 
 
@@ -268,10 +271,14 @@ def void(rec: RunRecord) -> str | None:
 
 
 def run(scenario: Scenario | str, seed: int = 0, record: str | None = None, viz: bool = False,
-        attempts: int = 3, clock: str | None = None) -> dict[str, Any]:
-    """Run and judge ``scenario``; a void run (see ``void``) is repeated, up to ``attempts``."""
+        attempts: int | None = None, clock: str | None = None) -> dict[str, Any]:
+    """Run and judge ``scenario``. On the real-time clock a void run (see ``void``: the host
+    stalled before the injection) is repeated, up to ``attempts`` (default 3); on the lockstep
+    clock a run is never repeated (default 1): the host's timing cannot void it, so a run that
+    went wrong is a finding."""
     sc = get(scenario) if isinstance(scenario, str) else scenario
     clock = clock or sc.clock
+    attempts = attempts if attempts is not None else 1 if clock == "lockstep" else 3
     t0 = time.monotonic()
     voided = []
     for _ in range(attempts):

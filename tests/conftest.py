@@ -30,7 +30,6 @@ REALTIME_MODULES = (
 SPREAD_MODULES = (
     "tests/integration/test_controller_cli.py",
     "tests/scenarios/test_library.py",
-    "tests/scenarios/test_obstacles.py",
     "tests/scenarios/test_replay.py",
     "tests/integration/test_controller.py",
     "tests/integration/test_controller_faults.py",

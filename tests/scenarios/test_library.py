@@ -1,12 +1,18 @@
-"""Every scenario of the library on a fresh emulated cell: all its oracles pass. Also the
-library's shape and the oracles' ability to fail on a record that breaks them."""
+"""Every scenario of the library on a fresh emulated cell: all its oracles pass, and a few of
+them (a fault and its recovery, a local detour, a stop along the path and its re-plan) replay bit
+for bit on the lockstep clock: run twice with the same seed, the same physics traces (both arms),
+command log, faults, detours, stops and pushes. Also the library's shape and the oracles' ability
+to fail on a record that breaks them."""
 
 from __future__ import annotations
 
+from typing import Any
+
+import numpy as np
 import pytest
-from urhil.scenarios.base import Scenario, Verdict
+from urhil.scenarios.base import RunRecord, Scenario, Verdict
 from urhil.scenarios.library import all_scenarios, get
-from urhil.scenarios.runner import format_report, run
+from urhil.scenarios.runner import evaluate, execute, format_report, obstacle_figures, run
 
 SCENARIOS = all_scenarios()
 FAMILIES = {"protective_stop", "robot_estop", "latency", "drop", "stall", "disconnect", "controller_restart",
@@ -28,16 +34,50 @@ def test_unknown_scenario_names_the_library() -> None:
         get("no_such_scenario")
 
 
+# Run a second time and compared: a protective stop followed to rest and recovered, a command
+# stall and its recovery, a local detour spliced in, a stop along the path and a re-plan from rest.
+REPLAYED = ("protective_stop_left", "command_stall_left", "obstacle_box_push_cb3", "obstacle_wall_cb3")
+
+
+def digest(rec: RunRecord) -> dict[str, Any]:
+    """What must be identical between two runs with the same seed."""
+    return {"traces": {a: np.array([[t, *q] for t, q in rec.traces[a]]) for a in ("left", "right")},
+            "commands": np.array([[c.arm, c.t_traj, *c.q] for c in rec.commands]),
+            "faults": [(f.arm, f.kind, f.news_tctrl) for f in rec.faults],
+            "detours": [(p.kind, p.t_splice, p.detour.height, p.detour.ramp, p.conflict)
+                        for r in rec.runs for p in r.detours]
+                       + [("stop", r.t_blocked, r.blocked.conflict) for r in rec.runs if r.blocked is not None],
+            "taken": [x[:4] for r in rec.runs for x in r.taken],  # without the wall time
+            "pushes": rec.pushes}
+
+
+def assert_same(a: dict[str, Any], b: dict[str, Any]) -> None:
+    for key in ("faults", "detours", "taken", "pushes"):
+        assert a[key] == b[key], key
+    assert a["commands"].shape == b["commands"].shape and np.array_equal(a["commands"], b["commands"]), "commands"
+    for arm in ("left", "right"):
+        ta, tb = a["traces"][arm], b["traces"][arm]
+        assert len(ta) > 500 and ta.shape == tb.shape and np.array_equal(ta, tb), f"{arm}: physics differs"
+
+
 @pytest.mark.integration
 @pytest.mark.parametrize("scenario", SCENARIOS, ids=[s.name for s in SCENARIOS])
 def test_scenario(scenario: Scenario) -> None:
-    rep = run(scenario, seed=1, attempts=1)  # lockstep: a void run is a finding, not repeated
-    print("\n" + format_report(rep))
-    failed = [f"{v['name']}: {v['figure']}" for v in rep["oracles"] if not v["ok"]]
+    rec = execute(scenario, seed=1)  # lockstep: one run, a void run is a finding
+    verdicts = evaluate(rec)
+    print(f"\n{scenario.name}: " + "; ".join(f"{'ok' if v['ok'] else 'FAIL'} {v['name']}: {v['figure']}"
+                                            for v in verdicts))
+    if scenario.obstacles is not None:
+        print(f"{scenario.name}: {obstacle_figures(rec)}")
+    failed = [f"{v['name']}: {v['figure']}" for v in verdicts if not v["ok"]]
     if scenario.known_failure:  # a controller gap the scenario shows: it must still show it
         assert failed, f"known failure no longer seen ({scenario.known_failure}): mark the scenario fixed"
         pytest.xfail(scenario.known_failure + ": " + "; ".join(failed))
     assert not failed, "\n".join(failed)
+    if scenario.name in REPLAYED:
+        first = digest(rec)
+        assert first["faults"] or first["detours"], "nothing happened to replay"
+        assert_same(first, digest(execute(scenario, seed=1)))
 
 
 def test_a_failing_oracle_fails_the_report(monkeypatch: pytest.MonkeyPatch) -> None:

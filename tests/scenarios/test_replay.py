@@ -1,13 +1,11 @@
-"""Scenarios replay identically on the lockstep clock: the same seed twice gives bit-identical
-physics traces (both arms) and command logs, through a fault and its recovery; a seed that
-matters (random drops) changes them."""
+"""A seed that matters: random RTDE drops replay identically with the same seed and differ with
+another (the library's scenarios replay bit for bit through their faults: test_library)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 from urhil.scenarios.base import Scenario
-from urhil.scenarios.library import get
 from urhil.scenarios.runner import evaluate, execute
 
 pytestmark = pytest.mark.integration
@@ -37,14 +35,6 @@ def _same(a, b) -> None:
     for arm in ta:
         assert len(ta[arm]) > 1000 and ta[arm].shape == tb[arm].shape, arm
         assert np.array_equal(ta[arm], tb[arm]), f"{arm}: physics differs"
-
-
-@pytest.mark.parametrize("name", ["protective_stop_left", "command_stall_left"])
-def test_a_fault_and_its_recovery_replay_bit_for_bit(name: str) -> None:
-    sc = get(name)
-    a, b = _replay(sc, 3), _replay(sc, 3)
-    assert a[2], "no fault seen"
-    _same(a, b)
 
 
 def test_the_seed_decides_random_drops() -> None:
